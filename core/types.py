@@ -1,0 +1,309 @@
+"""The core types of DESIGN.md: Observation, Predictive, Reconstruction, Context, Method.
+
+`Shape` lives in `shapeuq.datasets.shape` because its signed distance needs the mesh code.
+Everything here is plain numpy so that every layer can import it cheaply.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+SURFACES: tuple[str, ...] = ("lv_endo", "lv_epi", "rv_endo", "rv_epi")
+NORMALS_SOURCES = ("none", "oracle", "estimated")
+
+
+def surface_index(surface: int | str) -> int:
+    """Index 0..3 of a surface given by index or name (`lv_endo, lv_epi, rv_endo, rv_epi`)."""
+    if isinstance(surface, str):
+        if surface not in SURFACES:
+            raise ValueError(f"unknown surface {surface!r}; choose one of {', '.join(SURFACES)}")
+        return SURFACES.index(surface)
+    s = int(surface)
+    if not 0 <= s < len(SURFACES):
+        raise ValueError(f"surface index {surface} out of range 0..{len(SURFACES) - 1}")
+    return s
+
+
+class ObservationError(ValueError):
+    """A method cannot handle this observation (raised before any work is done)."""
+
+
+class MethodUnavailable(RuntimeError):
+    """A method's optional dependency or resource (e.g. its atlas) is missing."""
+
+
+@dataclass
+class Observation:
+    """A sparse, possibly noisy point cloud of one heart, in mm.
+
+    `sdf` is the target signed distance of each point (0 for surface points, the paper's s_k);
+    `true_points` are the noise-free positions the points were drawn from, when known.
+    """
+
+    points: np.ndarray
+    surface: np.ndarray
+    sdf: np.ndarray
+    shape_id: str = ""
+    scenario: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    normals: np.ndarray | None = None
+    normals_source: str = "none"
+    normal_error_deg: float | None = None
+    true_points: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.points = np.asarray(self.points, dtype=np.float64)
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            raise ValueError(f"Observation.points must have shape (K, 3), got {self.points.shape}")
+        k = len(self.points)
+        self.surface = np.asarray(self.surface, dtype=np.int64).reshape(-1)
+        self.sdf = np.asarray(self.sdf, dtype=np.float64).reshape(-1)
+        if len(self.surface) != k or len(self.sdf) != k:
+            raise ValueError(
+                f"Observation has {k} points but {len(self.surface)} surface labels and "
+                f"{len(self.sdf)} target distances; give one of each per point"
+            )
+        if k and (self.surface.min() < 0 or self.surface.max() >= len(SURFACES)):
+            raise ValueError(f"surface labels must lie in 0..{len(SURFACES) - 1}")
+        if self.normals_source not in NORMALS_SOURCES:
+            raise ValueError(f"normals_source must be one of {NORMALS_SOURCES}, got {self.normals_source!r}")
+        if self.normals is not None:
+            self.normals = np.asarray(self.normals, dtype=np.float64)
+            if self.normals.shape != self.points.shape:
+                raise ValueError(f"normals must have shape {self.points.shape}, got {self.normals.shape}")
+            if self.normals_source == "none":
+                raise ValueError("normals are given but normals_source is 'none'; say 'oracle' or 'estimated'")
+        elif self.normals_source != "none":
+            raise ValueError(f"normals_source is {self.normals_source!r} but no normals are given")
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def surfaces_present(self) -> tuple[int, ...]:
+        """Indices of the surfaces that have at least one observed point."""
+        return tuple(int(s) for s in np.unique(self.surface))
+
+    def on(self, surface: int) -> np.ndarray:
+        """Boolean mask of the points on one surface."""
+        return self.surface == surface_index(surface)
+
+
+class Predictive:
+    """Distribution of the signed distance at K query points.
+
+    Either samples (S, K) or Gaussian mean/std (K,). A point estimate is a Gaussian with std 0.
+    Every metric is written against this type, never against a method.
+    """
+
+    def __init__(self, *, samples: np.ndarray | None = None, mean: np.ndarray | None = None,
+                 std: np.ndarray | None = None):
+        if samples is not None:
+            if mean is not None or std is not None:
+                raise ValueError("give either samples or mean/std, not both")
+            samples = np.asarray(samples, dtype=np.float64)
+            if samples.ndim != 2 or samples.shape[0] < 1:
+                raise ValueError(f"samples must have shape (S, K) with S >= 1, got {samples.shape}")
+            self.samples: np.ndarray | None = samples
+            self._mean = samples.mean(axis=0)
+            self._std = samples.std(axis=0, ddof=1) if samples.shape[0] > 1 else np.zeros(samples.shape[1])
+        else:
+            if mean is None:
+                raise ValueError("a Predictive needs samples or a mean")
+            self.samples = None
+            self._mean = np.asarray(mean, dtype=np.float64).reshape(-1)
+            self._std = (np.zeros_like(self._mean) if std is None
+                         else np.broadcast_to(np.asarray(std, dtype=np.float64), self._mean.shape).copy())
+            if np.any(self._std < 0):
+                raise ValueError("std must be non-negative")
+
+    @classmethod
+    def point(cls, values: np.ndarray) -> Predictive:
+        """A point estimate (zero spread), e.g. a MAP reconstruction."""
+        return cls(mean=values, std=np.zeros(np.shape(values)))
+
+    @property
+    def kind(self) -> str:
+        return "samples" if self.samples is not None else "gaussian"
+
+    def __len__(self) -> int:
+        return len(self._mean)
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self._mean
+
+    @property
+    def std(self) -> np.ndarray:
+        return self._std
+
+    def quantile(self, q: float | np.ndarray) -> np.ndarray:
+        """Quantile(s) per point; shape (K,) for scalar q, (len(q), K) otherwise."""
+        q_arr = np.asarray(q, dtype=np.float64)
+        if np.any((q_arr < 0) | (q_arr > 1)):
+            raise ValueError("quantile levels must lie in [0, 1]")
+        if self.samples is not None:
+            return np.quantile(self.samples, q_arr, axis=0)
+        from scipy.stats import norm
+
+        z = norm.ppf(q_arr)
+        z = np.where(np.isfinite(z), z, np.sign(z) * np.inf)
+        if q_arr.ndim == 0:
+            with np.errstate(invalid="ignore"):
+                out = self._mean + np.where(self._std > 0, z * self._std, 0.0)
+            return out
+        with np.errstate(invalid="ignore"):
+            return self._mean[None, :] + np.where(self._std[None, :] > 0, z[:, None] * self._std[None, :], 0.0)
+
+    def interval(self, q: float) -> tuple[np.ndarray, np.ndarray]:
+        """Central q-interval [Q(0.5 - q/2), Q(0.5 + q/2)] per point (the paper's eq. 12)."""
+        if not 0 <= q <= 1:
+            raise ValueError("coverage level q must lie in [0, 1]")
+        lo, hi = self.quantile(np.array([0.5 - q / 2, 0.5 + q / 2]))
+        return lo, hi
+
+
+class Reconstruction(abc.ABC):
+    """What a method returns: a distribution over (some of) the four surfaces.
+
+    Subclasses implement `_predictive` and `_mesh`; `covers` lists the surface indices the
+    method reconstructs (others are "not covered": their metrics are missing, never zero).
+    `diagnostics` holds scalars (runtime, gradient evaluations, ESS, R-hat, ...);
+    `artifacts` holds arrays (posterior samples, ...) that the store writes as .npz.
+    """
+
+    def __init__(self, covers: tuple[int, ...], diagnostics: dict[str, Any] | None = None,
+                 artifacts: dict[str, np.ndarray] | None = None):
+        self.covers = tuple(sorted(int(s) for s in covers))
+        self.diagnostics: dict[str, Any] = dict(diagnostics or {})
+        self.artifacts: dict[str, np.ndarray] = dict(artifacts or {})
+
+    def _check(self, surface: int | str) -> int:
+        s = surface_index(surface)
+        if s not in self.covers:
+            raise ObservationError(
+                f"this reconstruction does not cover surface {SURFACES[s]} (covers "
+                f"{', '.join(SURFACES[c] for c in self.covers) or 'nothing'})"
+            )
+        return s
+
+    def predictive(self, points: np.ndarray, surface: int | str) -> Predictive:
+        """Distribution of the signed distance (mm) of `surface` at `points` (K, 3) in mm."""
+        s = self._check(surface)
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return self._predictive(pts, s)
+
+    def mesh(self, surface: int | str, resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(vertices (V, 3) mm, faces (F, 3)) of the method's mean/MAP surface."""
+        return self._mesh(self._check(surface), resolution)
+
+    @abc.abstractmethod
+    def _predictive(self, points: np.ndarray, surface: int) -> Predictive:
+        """Predictive of a covered surface at points (K, 3) mm."""
+
+    @abc.abstractmethod
+    def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """Mean/MAP mesh of a covered surface."""
+
+
+@dataclass
+class Context:
+    """What a method may use besides the observation.
+
+    `truth` (the ground-truth Shape) is handed only to methods whose `needs` contains "truth"
+    (the reference rows); `atlas` only to methods that need one.
+    """
+
+    seed: int = 0
+    threads: int = 1
+    time_budget_s: float | None = None
+    atlas: Any = None
+    truth: Any = None
+    progress: bool = False
+
+    def rng(self, *salt: int) -> np.random.Generator:
+        """A numpy Generator derived from the cell seed (and optional salt words)."""
+        return np.random.default_rng(np.random.SeedSequence([self.seed, *salt]))
+
+
+class Method(abc.ABC):
+    """Base class of every method; subclasses register with `@method("name")`.
+
+    Class attributes:
+      Params     frozen dataclass of parameters (defaults = the suite defaults)
+      needs      subset of {"atlas", "normals", "truth"}
+      requires   importable module names; missing ones make the method "unavailable"
+      version    code version; bump it when results change, so that cached cells recompute
+      reference  True for reference rows (oracle, overconfident) that know the truth
+    """
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = None  # type: ignore[assignment]
+    needs: ClassVar[frozenset[str]] = frozenset()
+    requires: ClassVar[tuple[str, ...]] = ()
+    version: ClassVar[str] = "1"
+    reference: ClassVar[bool] = False
+
+    def __init__(self, params: Any = None):
+        if self.Params is None:
+            raise TypeError(f"{type(self).__name__} must define a frozen dataclass `Params`")
+        self.params = params if params is not None else self.Params()
+
+    @classmethod
+    def make_params(cls, values: dict[str, Any] | None = None, *, where: str = "") -> Any:
+        """Build Params from a dict, rejecting unknown keys and wrong types with a clear message."""
+        values = dict(values or {})
+        fields = {f.name: f for f in dataclasses.fields(cls.Params)}
+        unknown = sorted(set(values) - set(fields))
+        loc = f"{where}: " if where else ""
+        if unknown:
+            raise ValueError(
+                f"{loc}unknown parameter(s) {', '.join(unknown)} for method {cls.name!r}; "
+                f"allowed: {', '.join(fields) or '(none)'}"
+            )
+        for key, val in values.items():
+            default = fields[key].default
+            if default is dataclasses.MISSING or default is None or val is None:
+                continue
+            if isinstance(default, bool) and not isinstance(val, bool):
+                raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be true or false, got {val!r}")
+            if isinstance(default, (int, float)) and not isinstance(default, bool):
+                if isinstance(val, bool) or not isinstance(val, (int, float)):
+                    raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be a number, got {val!r}")
+                if isinstance(default, int) and isinstance(val, float) and not val.is_integer():
+                    raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be an integer, got {val!r}")
+                values[key] = type(default)(val)
+            if isinstance(default, str) and not isinstance(val, str):
+                raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be a string, got {val!r}")
+            if isinstance(default, tuple) and isinstance(val, list):
+                values[key] = tuple(val)
+        params = cls.Params(**values)
+        validate = getattr(params, "validate", None)
+        if callable(validate):
+            try:
+                validate()
+            except ValueError as exc:
+                raise ValueError(f"{loc}{cls.name}: {exc}") from None
+        return params
+
+    def check(self, observation: Observation, context: Context) -> None:
+        """Raise ObservationError if this method cannot handle the observation (before any work)."""
+        if "normals" in self.needs and observation.normals is None:
+            raise ObservationError(
+                f"method {self.name!r} needs oriented normals but the observation has none; "
+                "use a scenario with normals='oracle' or normals='estimated'"
+            )
+        if "atlas" in self.needs and context.atlas is None:
+            raise MethodUnavailable(f"method {self.name!r} needs a shape atlas but none was loaded")
+        if "truth" in self.needs and context.truth is None:
+            raise MethodUnavailable(f"method {self.name!r} is a reference that needs the ground-truth shape")
+
+    @abc.abstractmethod
+    def fit(self, observation: Observation, context: Context) -> Reconstruction:
+        """Reconstruct the heart from the observation."""
