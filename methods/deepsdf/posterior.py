@@ -1,0 +1,187 @@
+"""The negative log posterior (11) over the latent code, defined once per engine (torch, JAX).
+
+Potential (half of eq. 11, i.e. -log p(z | Y) up to a constant; residuals r_k in mm, zeta^2 in mm^2):
+
+    likelihood="mean" (the paper, eq. 8):  U(z) = sum_k r_k^2 / (2 K zeta^2) + 0.5 (z - mu)^T Sigma^-1 (z - mu)
+    likelihood="sum"  (ordinary Gaussian): U(z) = sum_k r_k^2 / (2 zeta^2)   + 0.5 (z - mu)^T Sigma^-1 (z - mu)
+
+with r_k = S(x_k, z)_{j_k} - s_k and (mu, Sigma) = atlas.prior(prior, sigma).
+
+Noise inference samples zeta^2 ~ U(0, 10) jointly with z through the unconstrained
+u = logit(zeta^2 / 10). Its potential adds the likelihood's normaliser and the Jacobian:
+
+    U(z, u) = U(z; zeta^2(u)) + 0.5 n log zeta^2 - log |d zeta^2 / du|,
+
+where n = K for "sum" and n = 1 for "mean": eq. (8) is the ordinary likelihood to the power
+1/K, so its normaliser is too. Either way the posterior of zeta^2 centres on the mean squared
+residual (the noise variance in mm^2); with "mean" it is broad (one effective observation).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from shapeuq.core.types import Observation
+
+LIKELIHOODS = ("mean", "sum")
+PRIORS = ("paper", "data")
+ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2
+
+
+def _check(prior: str, likelihood: str) -> None:
+    if likelihood not in LIKELIHOODS:
+        raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
+    if prior not in PRIORS:
+        raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
+
+
+def prior_factor(atlas: Any, prior: str, sigma: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(mu (D,), W (D, D)) with (z - mu)^T Sigma^-1 (z - mu) = ||W (z - mu)||^2 (W = L^-1, Sigma = L L^T)."""
+    mean, cov = atlas.prior(kind=prior, sigma=sigma)
+    mean = np.asarray(mean, dtype=np.float64).reshape(-1)
+    cov = np.asarray(cov, dtype=np.float64)
+    d = atlas.latent_dim
+    if mean.shape != (d,) or cov.shape != (d, d):
+        raise ValueError(f"atlas prior must give mean ({d},) and cov ({d},{d}), got {mean.shape}, {cov.shape}")
+    try:
+        chol = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"the {prior!r} prior covariance is not positive definite; shrink it or pick another prior") from None
+    return mean, np.linalg.inv(chol)
+
+
+def _noise_terms(n_obs: int, likelihood: str) -> int:
+    """Effective number of observations in the likelihood's normaliser (see module docstring)."""
+    return n_obs if likelihood == "sum" else 1
+
+
+def zeta2_from_unconstrained(u) -> np.ndarray:
+    """zeta^2 = 10 sigmoid(u), for samples of the unconstrained noise coordinate (numpy)."""
+    return ZETA2_MAX / (1.0 + np.exp(-np.asarray(u, dtype=np.float64)))
+
+
+def zeta2_to_unconstrained(zeta2: float) -> float:
+    """Inverse of `zeta2_from_unconstrained` (for initialising the noise coordinate)."""
+    if not 0.0 < zeta2 < ZETA2_MAX:
+        raise ValueError(f"zeta2 must lie in (0, {ZETA2_MAX}) for noise inference, got {zeta2}")
+    p = zeta2 / ZETA2_MAX
+    return float(math.log(p) - math.log1p(-p))
+
+
+class TorchPosterior:
+    """-log p(z | Y) of eq. (11) (halved) for a torch atlas; counts every evaluation in `n_evals`.
+
+    `potential(z)` takes z (D,) -> scalar or (M, D) -> (M,); `zeta2` (mm^2) may be overridden per
+    call (a float or a tensor, e.g. for noise inference). `potential_noise(theta)` is the joint
+    potential of theta = (z, u) with zeta^2 = 10 sigmoid(u) (see the module docstring).
+    A batched call of M codes counts M evaluations.
+    """
+
+    def __init__(self, atlas: Any, observation: Observation, zeta2: float = 1.0, prior: str = "paper",
+                 sigma: float | None = None, likelihood: str = "mean"):
+        import torch
+
+        _check(prior, likelihood)
+        if len(observation) == 0:
+            raise ValueError("the observation has no points; a posterior needs at least one")
+        self.atlas = atlas
+        self.observation = observation
+        self.zeta2 = zeta2
+        self.prior = prior
+        self.sigma = sigma
+        self.likelihood = likelihood
+        self.latent_dim = int(atlas.latent_dim)
+        self.n_obs = len(observation)
+        self.points = torch.as_tensor(observation.points, dtype=torch.float32)
+        self.surface = torch.as_tensor(observation.surface, dtype=torch.long)
+        self.targets = torch.as_tensor(observation.sdf, dtype=torch.float32)
+        mean, factor = prior_factor(atlas, prior, sigma)
+        self.prior_mean = torch.as_tensor(mean, dtype=torch.float32)
+        self.prior_w = torch.as_tensor(factor, dtype=torch.float32)
+        self.n_evals = 0
+
+    def residuals(self, z):
+        """S(x_k, z)_{j_k} - s_k in mm: (K,) for z (D,), (M, K) for z (M, D)."""
+        import torch
+
+        sdf = self.atlas.sdf_mm_torch(self.points, z)  # (K, 4) or (M, K, 4)
+        idx = self.surface.view(*([1] * (sdf.dim() - 2)), -1, 1).expand(*sdf.shape[:-1], 1)
+        return torch.gather(sdf, -1, idx).squeeze(-1) - self.targets
+
+    def potential(self, z, zeta2=None):
+        """Half of eq. (11): scalar for z (D,), (M,) for z (M, D)."""
+        zeta2 = self.zeta2 if zeta2 is None else zeta2
+        self.n_evals += 1 if z.dim() == 1 else int(z.shape[0])
+        r = self.residuals(z)
+        sq = (r * r).sum(-1)
+        scale = self.n_obs if self.likelihood == "mean" else 1
+        w = (z - self.prior_mean) @ self.prior_w.T
+        return 0.5 * sq / (scale * zeta2) + 0.5 * (w * w).sum(-1)
+
+    def potential_and_grad(self, z, zeta2=None):
+        """(potential, d potential / dz) at z (D,) or (M, D), both detached."""
+        import torch
+
+        z = z.detach().clone().requires_grad_(True)
+        u = self.potential(z, zeta2)
+        (g,) = torch.autograd.grad(u.sum(), z)
+        return u.detach(), g
+
+    def potential_noise(self, theta):
+        """Joint potential of theta = (z, u) (D+1,) or (M, D+1), zeta^2 = 10 sigmoid(u) ~ U(0, 10)."""
+        import torch
+        from torch.nn.functional import logsigmoid
+
+        z, u = theta[..., :-1], theta[..., -1]
+        zeta2 = ZETA2_MAX * torch.sigmoid(u)
+        n = _noise_terms(self.n_obs, self.likelihood)
+        log_jac = math.log(ZETA2_MAX) + logsigmoid(u) + logsigmoid(-u)
+        return self.potential(z, zeta2) + 0.5 * n * torch.log(zeta2) - log_jac
+
+
+def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior: str = "paper",
+                  sigma: float | None = None, likelihood: str = "mean",
+                  infer_noise: bool = False) -> Callable:
+    """The JAX twin of `TorchPosterior`: a pure, jit-able function of a flat float32 vector.
+
+    infer_noise=False: `fn(z, zeta2=None)` (zeta2 defaults to the given one; may be traced).
+    infer_noise=True: `fn(theta)` with theta = (z, u), the joint potential of `potential_noise`.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    _check(prior, likelihood)
+    if len(observation) == 0:
+        raise ValueError("the observation has no points; a posterior needs at least one")
+    pts = jnp.asarray(observation.points, dtype=jnp.float32)
+    surf = jnp.asarray(observation.surface, dtype=jnp.int32)
+    targets = jnp.asarray(observation.sdf, dtype=jnp.float32)
+    mean, factor = prior_factor(atlas, prior, sigma)
+    mu = jnp.asarray(mean, dtype=jnp.float32)
+    w_prior = jnp.asarray(factor, dtype=jnp.float32)
+    k = len(observation)
+    scale = float(k if likelihood == "mean" else 1)
+    n_noise = float(_noise_terms(k, likelihood))
+    sdf_fn = atlas.jax_sdf_mm
+    zeta2_default = zeta2
+
+    def potential(z, zeta2=None):
+        zeta2 = zeta2_default if zeta2 is None else zeta2
+        sdf = sdf_fn(pts, z)  # (K, 4)
+        r = jnp.take_along_axis(sdf, surf[:, None], axis=1)[:, 0] - targets
+        w = w_prior @ (z - mu)
+        return 0.5 * jnp.sum(r * r) / (scale * zeta2) + 0.5 * jnp.sum(w * w)
+
+    if not infer_noise:
+        return potential
+
+    def potential_noise(theta):
+        z, u = theta[:-1], theta[-1]
+        zeta2_u = ZETA2_MAX * jax.nn.sigmoid(u)
+        log_jac = math.log(ZETA2_MAX) + jax.nn.log_sigmoid(u) + jax.nn.log_sigmoid(-u)
+        return potential(z, zeta2_u) + 0.5 * n_noise * jnp.log(zeta2_u) - log_jac
+
+    return potential_noise
