@@ -1,0 +1,187 @@
+"""The trained shape atlas: network + coordinate normalisation + training latents, in mm.
+
+x_norm = (x_mm - center) / scale and sdf_mm = scale * S_theta(x_norm, z). `load_atlas("default")`
+loads the committed checkpoint (cached per process); the benchmark never trains silently.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from shapeuq.core.types import SURFACES, MethodUnavailable, surface_index
+from shapeuq.methods.deepsdf.checkpoint import load_checkpoint
+from shapeuq.methods.deepsdf.jax_net import jax_forward, to_jax_params
+from shapeuq.methods.deepsdf.network import SDFNet
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+NAMED = ("tiny", "default", "paper")
+_CHUNK_FLOATS = 1 << 22  # hidden activations per batch in numpy evaluation (~16 MB of float32)
+
+
+def ledoit_wolf(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Mean, Ledoit-Wolf (2004) shrunk covariance towards (trace/D) I, and the shrinkage weight.
+
+    With N = 40 training latents in D = 64 dimensions the sample covariance is singular; the
+    Ledoit-Wolf weight minimises the expected Frobenius error and makes it well conditioned.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n, d = x.shape
+    if n < 2:
+        raise ValueError(f"need at least 2 training latents for a data-driven prior, got {n}")
+    mean = x.mean(axis=0)
+    xc = x - mean
+    s = xc.T @ xc / n
+    mu = np.trace(s) / d
+    delta2 = np.sum((s - mu * np.eye(d)) ** 2)
+    beta2 = sum(np.sum((np.outer(r, r) - s) ** 2) for r in xc) / n**2
+    weight = float(min(1.0, beta2 / delta2)) if delta2 > 0 else 1.0
+    return mean, weight * mu * np.eye(d) + (1 - weight) * s, weight
+
+
+class Atlas:
+    """A trained DeepSDF atlas of the four surfaces, with a millimetre API (see module doc)."""
+
+    n_surfaces = len(SURFACES)
+
+    def __init__(self, net: SDFNet, training_latents: np.ndarray, meta: dict[str, Any], name: str = ""):
+        self.net = net.eval()
+        for p in self.net.parameters():
+            p.requires_grad_(False)
+        self.meta = meta
+        self.name = name or meta.get("profile", "")
+        self.center = np.asarray(meta["normalisation"]["center"], dtype=np.float64)
+        self.scale = float(meta["normalisation"]["scale"])
+        self.training_latents = np.asarray(training_latents, dtype=np.float32)
+        self.latent_dim = int(net.arch.latent_dim)
+        self.sigma = float(meta["config"]["sigma"])
+        self._center_t = torch.tensor(self.center, dtype=torch.float32)
+        self.jax_params = to_jax_params(net.effective_params())
+        self._grid_cache: tuple[Any, np.ndarray] | None = None
+
+    def __repr__(self) -> str:
+        return (f"Atlas({self.name!r}, latent_dim={self.latent_dim}, {len(self.training_latents)} training "
+                f"shapes, scale={self.scale:.2f} mm)")
+
+    # ---- evaluation -------------------------------------------------------------------------
+    def sdf_mm_torch(self, points_mm: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Signed distances in mm, (K, 4) for z (D,) or (B, K, 4) for z (B, D); differentiable in z."""
+        x = (points_mm.to(torch.float32) - self._center_t) / self.scale
+        return self.scale * self.net(x, z.to(torch.float32))
+
+    def sdf_mm_numpy(self, points_mm: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Like `sdf_mm_torch` for numpy inputs, evaluated in memory-bounded chunks of points."""
+        pts = np.asarray(points_mm, dtype=np.float32).reshape(-1, 3)
+        zt = torch.as_tensor(np.asarray(z, dtype=np.float32))
+        b = 1 if zt.ndim == 1 else zt.shape[0]
+        chunk = max(1, _CHUNK_FLOATS // (b * max(self.net.arch.hidden, 1)))
+        out = []
+        with torch.no_grad():
+            for i in range(0, len(pts), chunk):
+                out.append(self.sdf_mm_torch(torch.from_numpy(pts[i:i + chunk]), zt).numpy())
+        if not out:
+            return np.zeros((0, self.n_surfaces) if zt.ndim == 1 else (b, 0, self.n_surfaces), np.float32)
+        return np.concatenate(out, axis=-2)
+
+    def jax_sdf_mm(self, points_mm, z):
+        """Pure-JAX twin of `sdf_mm_torch` (jit-able, differentiable in z), same outputs in float32."""
+        import jax.numpy as jnp
+
+        x = (jnp.asarray(points_mm, dtype=jnp.float32) - jnp.asarray(self.center, dtype=jnp.float32)) / self.scale
+        return self.scale * jax_forward(self.jax_params, x, jnp.asarray(z, dtype=jnp.float32),
+                                        self.net.arch.coord_dim)
+
+    # ---- priors -----------------------------------------------------------------------------
+    def prior(self, kind: str = "paper", sigma: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(mean (D,), cov (D, D)) of a latent prior.
+
+        "paper": N(0, sigma_tilde^2 I) with sigma_tilde = `sigma` or the training sigma;
+        "data": mean and Ledoit-Wolf shrunk covariance of the training latents (`sigma` unused).
+        """
+        d = self.latent_dim
+        if kind == "paper":
+            s = self.sigma if sigma is None else float(sigma)
+            if not s > 0:
+                raise ValueError(f"prior sigma must be positive, got {sigma}")
+            return np.zeros(d), s**2 * np.eye(d)
+        if kind == "data":
+            mean, cov, _ = ledoit_wolf(self.training_latents)
+            return mean, cov
+        raise ValueError(f"unknown prior {kind!r}; choose 'paper' (N(0, sigma^2 I)) or 'data' "
+                         "(mean and shrunk covariance of the training latents)")
+
+    # ---- meshing ----------------------------------------------------------------------------
+    def default_bounds(self) -> np.ndarray:
+        """(2, 3) mm box of the normalised cube [-1, 1]^3, the region the atlas was trained on."""
+        return np.stack([self.center - self.scale, self.center + self.scale])
+
+    def grid(self, z: np.ndarray, resolution: int = 128, bounds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(sdf_mm grid (n, n, n, 4), bounds (2, 3)) on a regular grid; the last one is cached."""
+        z = np.asarray(z, dtype=np.float32).reshape(self.latent_dim)
+        bounds = self.default_bounds() if bounds is None else np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+        n = int(resolution)
+        if n < 2:
+            raise ValueError(f"mesh resolution must be at least 2, got {resolution}")
+        if np.any(bounds[1] <= bounds[0]):
+            raise ValueError(f"mesh bounds must have min < max on every axis, got {bounds.tolist()}")
+        key = hashlib.sha1(z.tobytes() + bounds.tobytes() + str(n).encode()).hexdigest()
+        if self._grid_cache is not None and self._grid_cache[0] == key:
+            return self._grid_cache[1], bounds
+        axes = [np.linspace(bounds[0, i], bounds[1, i], n) for i in range(3)]
+        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        vol = self.sdf_mm_numpy(pts, z).reshape(n, n, n, self.n_surfaces)
+        self._grid_cache = (key, vol)
+        return vol, bounds
+
+    def mesh(self, z: np.ndarray, surface: int | str, resolution: int = 128,
+             bounds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(verts_mm (V, 3), faces (F, 3)) of the zero level set of one surface (marching cubes)."""
+        from skimage.measure import marching_cubes
+
+        s = surface_index(surface)
+        vol_all, bounds = self.grid(z, resolution, bounds)
+        vol = vol_all[..., s]
+        name = SURFACES[s]
+        if not (vol.min() < 0 < vol.max()):
+            raise ValueError(f"the {name} level set is empty in the box {bounds.tolist()} (SDF range "
+                             f"{vol.min():.2f}..{vol.max():.2f} mm); the latent code is far from the atlas "
+                             "or the box misses the heart: check z or pass larger bounds")
+        faces_of_box = [vol[0], vol[-1], vol[:, 0], vol[:, -1], vol[:, :, 0], vol[:, :, -1]]
+        if min(float(f.min()) for f in faces_of_box) <= 0:
+            raise ValueError(f"the {name} level set is open: it reaches the boundary of the box "
+                             f"{bounds.tolist()}; pass larger bounds (or the latent code is implausible)")
+        spacing = (bounds[1] - bounds[0]) / (vol.shape[0] - 1)
+        verts, faces, _, _ = marching_cubes(vol, level=0.0, spacing=tuple(spacing))
+        return verts + bounds[0], faces.astype(np.int64)
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """Path of a named checkpoint ("tiny", "default", "paper") or of a given file."""
+    if str(name_or_path) in NAMED:
+        return CHECKPOINT_DIR / f"{name_or_path}.safetensors"
+    return Path(name_or_path)
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str) -> Atlas:
+    net, latents, meta, _ = load_checkpoint(path)
+    return Atlas(net, latents, meta, name=Path(path).stem)
+
+
+def load_atlas(name_or_path: str | Path = "default") -> Atlas:
+    """The atlas named "tiny"/"default"/"paper" (committed checkpoints) or stored at a path."""
+    path = resolve(name_or_path)
+    if not path.is_file():
+        if str(name_or_path) in NAMED:
+            raise MethodUnavailable(
+                f"the {name_or_path!r} atlas is missing ({path}); train it with "
+                f"`shapeuq train-atlas --profile {name_or_path}` (or `python -m "
+                f"shapeuq.methods.deepsdf.train --profile {name_or_path}`)")
+        raise MethodUnavailable(f"no atlas checkpoint at {path}; give 'tiny', 'default' or an existing "
+                                "file written by `shapeuq train-atlas`")
+    return _load(str(path.resolve()))

@@ -1,0 +1,263 @@
+"""Train the DeepSDF atlas on the cohort's training shapes with the paper's loss (1) + (2).
+
+J = (1/B) sum_i [ (1/(4 K_i)) sum_k ||S(x_k, z_i) - s_k||^2 + ||z_i||^2 / sigma^2 ] + alpha prod softplus(c)
+in normalised units (x_norm = (x - center)/scale, s_norm = s/scale), Adam, one latent per shape, and
+the paper's schedule (lr x 0.2 after 90% and 97.5% of the epochs). Snapshots every few epochs make
+an interrupted run resumable. `python -m shapeuq.methods.deepsdf.train --profile tiny|default|paper`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from shapeuq.methods.deepsdf.checkpoint import load_checkpoint, save_checkpoint
+from shapeuq.methods.deepsdf.network import Architecture, SDFNet
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training parameters; `PROFILES` holds the named ones. Paper values where the paper gives them."""
+
+    epochs: int = 2000
+    points_per_shape: int = 0  # pool of training samples kept per shape (0: all of them)
+    points_per_step: int = 1024  # points of each shape in one Adam step
+    shapes_per_step: int = 0  # shapes in one Adam step (0: all training shapes)
+    max_shapes: int = 0  # use only the first n training shapes (0: all)
+    lr: float = 0.005
+    lr_latent: float = 0.005
+    lr_decay: float = 0.2
+    lr_decay_at: tuple[float, ...] = (0.9, 0.975)  # the paper's epochs 1800 and 1950 of 2000
+    latent_reg: float = 1.8e-8  # 1 / sigma^2
+    alpha: float = 1.9e-6
+    latent_init_std: float = 0.01
+    latent_dim: int = 64
+    hidden: int = 256
+    n_layers: int = 5
+    snapshot_every: int = 10  # epochs
+    box_margin: float = 1.1  # scale = margin * half the largest extent of the training points
+
+    @property
+    def sigma(self) -> float:
+        return 1.0 / math.sqrt(self.latent_reg)
+
+    def architecture(self) -> Architecture:
+        return Architecture(latent_dim=self.latent_dim, hidden=self.hidden, n_layers=self.n_layers)
+
+    def lr_factor(self, epoch: int) -> float:
+        """Learning-rate multiplier at a 0-based epoch: x lr_decay after each fraction in lr_decay_at."""
+        return self.lr_decay ** sum(epoch >= round(f * self.epochs) for f in self.lr_decay_at)
+
+
+PROFILES: dict[str, TrainConfig] = {
+    # seconds, for tests: a small network on 8 shapes
+    "tiny": TrainConfig(epochs=60, points_per_shape=2048, points_per_step=512, max_shapes=8,
+                        latent_dim=16, hidden=64, n_layers=3, lr=0.005, lr_latent=0.01, snapshot_every=1000),
+    # the shipped atlas: the paper's architecture, sized for ~40 min on a shared 2-core machine
+    "default": TrainConfig(epochs=300, points_per_shape=16384, points_per_step=512, lr_latent=0.01,
+                           snapshot_every=10),
+    # the paper: 2000 epochs on every training sample
+    "paper": TrainConfig(epochs=2000, points_per_shape=0, points_per_step=2048, snapshot_every=20),
+}
+
+
+def normalisation(samples: list[dict[str, np.ndarray]], margin: float) -> tuple[np.ndarray, float]:
+    """(center (3,), scale) so that every training point lies in [-1/margin, 1/margin]^3."""
+    pts = np.concatenate([np.asarray(s["points"], dtype=np.float64) for s in samples])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return (lo + hi) / 2, float(margin * (hi - lo).max() / 2)
+
+
+def atlas_loss(net: SDFNet, x: torch.Tensor, s: torch.Tensor, z: torch.Tensor, latent_reg: float,
+               alpha: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """J of (1)+(2) on a batch: x (B, K, 3), s (B, K, 4) normalised, z (B, D) the shapes' latents."""
+    b, k, _ = x.shape
+    zz = z[:, None, :].expand(b, k, z.shape[1]).reshape(b * k, -1)
+    pred = net.forward_pairs(x.reshape(b * k, 3), zz).reshape(b, k, -1)
+    data = ((pred - s) ** 2).mean(dim=(1, 2)).mean()
+    latent = latent_reg * (z**2).sum(dim=1).mean()
+    lip = alpha * net.lipschitz_product()
+    return data + latent + lip, {"data": data, "latent": latent, "lipschitz": lip}
+
+
+def _adam_state(opt: torch.optim.Adam) -> dict[str, np.ndarray]:
+    out = {}
+    for i, st in opt.state_dict()["state"].items():
+        for k, v in st.items():
+            out[f"adam.{i}.{k}"] = np.asarray(v.detach().cpu().numpy() if torch.is_tensor(v) else v,
+                                              dtype=np.float32)
+    return out
+
+
+def _load_adam_state(opt: torch.optim.Adam, extra: dict[str, np.ndarray]) -> None:
+    sd = opt.state_dict()
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for key, v in extra.items():
+        if key.startswith("adam."):
+            _, i, k = key.split(".", 2)
+            state.setdefault(int(i), {})[k] = torch.from_numpy(np.array(v))
+    sd["state"] = state
+    opt.load_state_dict(sd)
+
+
+def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | Path, *, seed: int = 0,
+          resume: bool = True, progress: bool = True, meta: dict[str, Any] | None = None,
+          log: Callable[[str], None] | None = None) -> Path:
+    """Train an atlas on `samples` (one dict(points (N,3) mm, sdf (N,4) mm) per shape); write `out`."""
+    out = Path(out)
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    if config.max_shapes:
+        samples = samples[: config.max_shapes]
+    if not samples:
+        raise ValueError("no training shapes: the cohort's training split is empty")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+    center, scale = normalisation(samples, config.box_margin)
+    xs, ss = [], []
+    for smp in samples:
+        pts, sdf = np.asarray(smp["points"], np.float32), np.asarray(smp["sdf"], np.float32)
+        if sdf.ndim != 2 or sdf.shape[1] != 4 or len(sdf) != len(pts):
+            raise ValueError(f"training samples need points (N, 3) and sdf (N, 4), got {pts.shape}, {sdf.shape}")
+        n = config.points_per_shape or len(pts)
+        if n > len(pts):
+            raise ValueError(f"points_per_shape={n} but a shape has only {len(pts)} training samples; "
+                             "lower points_per_shape or generate more samples")
+        keep = rng.choice(len(pts), size=n, replace=False) if n < len(pts) else np.arange(n)
+        xs.append((pts[keep] - center) / scale)
+        ss.append(sdf[keep] / scale)
+    pool = min(len(x) for x in xs)
+    x_all = torch.from_numpy(np.stack([x[:pool] for x in xs]).astype(np.float32))  # (N, P, 3)
+    s_all = torch.from_numpy(np.stack([s[:pool] for s in ss]).astype(np.float32))  # (N, P, 4)
+    n_shapes = len(samples)
+    arch = config.architecture()
+    net = SDFNet(arch, seed=seed)
+    latents = torch.nn.Parameter(torch.randn(n_shapes, arch.latent_dim,
+                                             generator=torch.Generator().manual_seed(seed + 1)) * config.latent_init_std)
+    opt = torch.optim.Adam([{"params": list(net.parameters()), "lr": config.lr},
+                            {"params": [latents], "lr": config.lr_latent}])
+    snap = out.with_name(out.stem + ".snapshot.safetensors")
+    start, history, elapsed = 0, [], 0.0
+    cfg_dict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
+    if resume and snap.is_file():
+        snet, slat, smeta, extra = load_checkpoint(snap)
+        if smeta.get("config") == {**cfg_dict, "sigma": config.sigma} and smeta.get("seed") == seed:
+            net.load_state_dict(snet.state_dict())
+            with torch.no_grad():
+                latents.copy_(torch.from_numpy(slat))
+            _load_adam_state(opt, extra)
+            start, history, elapsed = smeta["epoch"], smeta["history"], smeta["train_seconds"]
+            log(f"resuming from {snap} at epoch {start}")
+        else:
+            log(f"ignoring snapshot {snap}: it was made with another configuration or seed")
+    step_pts = min(config.points_per_step, pool)
+    n_chunks = max(1, pool // step_pts)
+    per_step = config.shapes_per_step or n_shapes
+
+    from tqdm import tqdm
+
+    bar = tqdm(range(start, config.epochs), initial=start, total=config.epochs, disable=not progress,
+               desc=f"train-atlas ({n_shapes} shapes)", file=sys.stderr)
+    t0 = time.perf_counter() - elapsed
+    terms: dict[str, float] = {}
+
+    def meta_now(epoch: int) -> dict[str, Any]:
+        return {**(meta or {}), "config": {**cfg_dict, "sigma": config.sigma}, "seed": seed, "epoch": epoch,
+                "normalisation": {"center": center.tolist(), "scale": scale}, "history": history,
+                "train_seconds": time.perf_counter() - t0, "n_training_shapes": n_shapes,
+                "final_losses": terms}
+
+    for epoch in bar:
+        for g, base in zip(opt.param_groups, (config.lr, config.lr_latent)):
+            g["lr"] = base * config.lr_factor(epoch)
+        erng = np.random.default_rng(np.random.SeedSequence([seed, 2, epoch]))
+        perm = torch.from_numpy(np.stack([erng.permutation(pool) for _ in range(n_shapes)]))
+        order = erng.permutation(n_shapes)
+        sums = {"total": 0.0, "data": 0.0, "latent": 0.0, "lipschitz": 0.0}
+        steps = 0
+        for c in range(n_chunks):
+            idx_pts = perm[:, c * step_pts:(c + 1) * step_pts]
+            for j in range(0, n_shapes, per_step):
+                shp = torch.from_numpy(order[j:j + per_step])
+                x = torch.gather(x_all[shp], 1, idx_pts[shp, :, None].expand(-1, -1, 3))
+                s = torch.gather(s_all[shp], 1, idx_pts[shp, :, None].expand(-1, -1, 4))
+                loss, parts = atlas_loss(net, x, s, latents[shp], config.latent_reg, config.alpha)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sums["total"] += float(loss.detach())
+                for k, v in parts.items():
+                    sums[k] += float(v.detach())
+                steps += 1
+        terms = {k: v / steps for k, v in sums.items()}
+        terms["data_rmse_mm"] = math.sqrt(terms["data"]) * scale
+        history.append([epoch + 1, terms["total"], terms["data"]])
+        bar.set_postfix(loss=f"{terms['total']:.3g}", rmse_mm=f"{terms['data_rmse_mm']:.3f}")
+        if (epoch + 1) % config.snapshot_every == 0 and epoch + 1 < config.epochs:
+            save_checkpoint(snap, net, latents.detach().numpy(), meta_now(epoch + 1), extra=_adam_state(opt))
+            if not progress:
+                log(f"epoch {epoch + 1}/{config.epochs}: loss {terms['total']:.4g}, "
+                    f"data RMSE {terms['data_rmse_mm']:.3f} mm (snapshot {snap.name})")
+    bar.close()
+    final = meta_now(config.epochs)
+    path = save_checkpoint(out, net, latents.detach().numpy(), final)
+    snap.unlink(missing_ok=True)
+    snap.with_suffix(".json").unlink(missing_ok=True)
+    log(f"wrote {path}: {final['train_seconds']:.0f} s, final losses {terms}")
+    return path
+
+
+def cohort_samples(config: TrainConfig) -> tuple[list[dict[str, np.ndarray]], dict[str, Any]]:
+    """The cohort's training samples and a description of the cohort (seed, version, ids)."""
+    from shapeuq.datasets import cohort
+
+    ids = list(cohort.shape_ids("train"))
+    if config.max_shapes:
+        ids = ids[: config.max_shapes]
+    samples = [cohort.training_samples(i) for i in ids]
+    info = {"ids": ids}
+    for attr in ("COHORT_SEED", "SEED", "VERSION", "COHORT_VERSION"):
+        if hasattr(cohort, attr):
+            info[attr.lower()] = getattr(cohort, attr)
+    describe = getattr(cohort, "describe", None)
+    if callable(describe):
+        info["describe"] = describe()
+    return samples, {"cohort": info}
+
+
+def train_atlas(profile: str = "default", out: str | Path | None = None, seed: int = 0, resume: bool = True,
+                progress: bool = True) -> Path:
+    """Train the named profile's atlas on the cohort; write it to `out` (default: the shipped checkpoint)."""
+    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
+
+    if profile not in PROFILES:
+        raise ValueError(f"unknown atlas profile {profile!r}; choose one of {', '.join(PROFILES)}")
+    config = PROFILES[profile]
+    out = Path(out) if out is not None else CHECKPOINT_DIR / f"{profile}.safetensors"
+    samples, meta = cohort_samples(config)
+    return train(config, samples, out, seed=seed, resume=resume, progress=progress,
+                 meta={**meta, "profile": profile})
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="train-atlas", description="Train the DeepSDF shape atlas on the cohort.")
+    p.add_argument("--profile", choices=sorted(PROFILES), default="default")
+    p.add_argument("--out", default=None, help="checkpoint file (default: the shipped one for the profile)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-resume", action="store_true", help="ignore an existing snapshot")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (log a line per snapshot)")
+    a = p.parse_args(argv)
+    train_atlas(a.profile, a.out, seed=a.seed, resume=not a.no_resume, progress=not a.quiet)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
