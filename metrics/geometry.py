@@ -1,0 +1,197 @@
+"""Surface distances between a reconstruction and the ground truth (Chamfer, Hausdorff, HD95).
+
+The math is plain functions on arrays (`sample_surface`, `point_mesh_distance`, `chamfer`,
+`hausdorff`, `hd95`, `surface_distances`); `geometry` is the registered metric built on them.
+Definitions (docs/metrics.md): with d_AB the distances of points sampled uniformly by area on A
+to the surface B (exact point-to-triangle distances) and d_BA the reverse,
+CD = (mean d_AB + mean d_BA) / 2 (unsquared), HD = max(max d_AB, max d_BA),
+HD95 = max(P95 d_AB, P95 d_BA), all in mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shapeuq.core.registry import MetricSpec, metric
+from shapeuq.core.types import SURFACES, ObservationError
+
+DEFAULT_N_POINTS = 30_000
+
+
+class EmptyMeshError(ValueError):
+    """A reconstruction produced no surface (e.g. an empty level set)."""
+
+
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a triangle mesh as float64 (V, 3) / int64 (F, 3); raise EmptyMeshError if empty."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if v.size == 0 or f.size == 0:
+        raise EmptyMeshError(
+            f"{what} is empty ({len(v)} vertices, {len(f)} faces): the zero level set was not found; "
+            "check the reconstruction (e.g. a latent far from the atlas) or raise the mesh resolution"
+        )
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"{what}: expected vertices (V, 3) and faces (F, 3), got {v.shape} and {f.shape}")
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError(f"{what}: face indices must lie in 0..{len(v) - 1}")
+    return v, f
+
+
+def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area of each triangle (mm^2)."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.random.Generator,
+                   *, return_faces: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """n points (n, 3) uniformly distributed by area on a triangle mesh (and their face indices).
+
+    A triangle is drawn with probability proportional to its area, then a point uniformly inside
+    it by the folded barycentric trick (u + v <= 1).
+    """
+    v, f = check_mesh(vertices, faces, "mesh to sample")
+    if n < 1:
+        raise ValueError(f"n (number of surface samples) must be >= 1, got {n}")
+    areas = triangle_areas(v, f)
+    total = areas.sum()
+    if not total > 0:
+        raise EmptyMeshError("mesh to sample has zero area (all triangles degenerate)")
+    tri = rng.choice(len(f), size=n, p=areas / total)
+    u, w = rng.random(n), rng.random(n)
+    fold = u + w > 1
+    u[fold], w[fold] = 1 - u[fold], 1 - w[fold]
+    a, b, c = (v[f[tri, i]] for i in range(3))
+    points = a + u[:, None] * (b - a) + w[:, None] * (c - a)
+    return (points, tri) if return_faces else points
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit normal of each triangle (right-hand rule on the face's vertex order)."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    n = np.cross(b - a, c - a)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+class MeshDistance:
+    """Exact unsigned point-to-mesh distance (open3d RaycastingScene), reusable for many queries.
+
+    Coordinates are shifted to the mesh's bounding-box centre before the float32 conversion that
+    open3d needs, so the rounding error stays ~1e-6 of the mesh size rather than of the offset.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        import open3d as o3d
+
+        v, f = check_mesh(vertices, faces, "mesh")
+        self._o3d = o3d
+        self._centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(o3d.core.Tensor((v - self._centre).astype(np.float32)),
+                                  o3d.core.Tensor(f.astype(np.uint32)))
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        pts = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - self._centre).astype(np.float32)
+        return self._scene.compute_distance(self._o3d.core.Tensor(pts)).numpy().astype(np.float64)
+
+
+def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Exact unsigned distance (mm) of each point (K, 3) to the triangle mesh."""
+    return MeshDistance(vertices, faces)(points)
+
+
+def chamfer(d_ab: np.ndarray, d_ba: np.ndarray) -> float:
+    """Symmetric unsquared Chamfer distance: mean of the two directed mean distances."""
+    return 0.5 * (float(np.mean(d_ab)) + float(np.mean(d_ba)))
+
+
+def hausdorff(d_ab: np.ndarray, d_ba: np.ndarray) -> float:
+    """Hausdorff distance: max of the two directed maxima."""
+    return max(float(np.max(d_ab)), float(np.max(d_ba)))
+
+
+def hd95(d_ab: np.ndarray, d_ba: np.ndarray) -> float:
+    """95th-percentile Hausdorff distance: max of the two directed 95th percentiles (linear interp.)."""
+    return max(float(np.percentile(d_ab, 95)), float(np.percentile(d_ba, 95)))
+
+
+@dataclass(frozen=True)
+class SurfaceDistances:
+    """Chamfer, Hausdorff and HD95 (mm) between two meshes, with the directed distance samples."""
+
+    cd: float
+    hd: float
+    hd95: float
+    d_ab: np.ndarray
+    d_ba: np.ndarray
+
+
+def surface_distances(mesh_a: tuple[np.ndarray, np.ndarray], mesh_b: tuple[np.ndarray, np.ndarray],
+                      n_points: int = DEFAULT_N_POINTS, seed: int = 0) -> SurfaceDistances:
+    """CD, HD, HD95 between meshes A and B from n_points area-uniform samples on each."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x6E0]))
+    pa = sample_surface(*mesh_a, n_points, rng)
+    pb = sample_surface(*mesh_b, n_points, rng)
+    d_ab = point_mesh_distance(pa, *mesh_b)
+    d_ba = point_mesh_distance(pb, *mesh_a)
+    return SurfaceDistances(chamfer(d_ab, d_ba), hausdorff(d_ab, d_ba), hd95(d_ab, d_ba), d_ab, d_ba)
+
+
+def reconstruction_mesh(reconstruction, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """The reconstruction's mean/MAP mesh of one surface, with a clear error when it is empty."""
+    try:
+        v, f = reconstruction.mesh(surface, resolution)
+    except (ValueError, RuntimeError) as exc:
+        if isinstance(exc, ObservationError):
+            raise
+        raise EmptyMeshError(f"could not extract the reconstruction's {SURFACES[surface]} mesh: {exc}") from exc
+    return check_mesh(v, f, f"reconstruction mesh of {SURFACES[surface]}")
+
+
+def _geometry_columns() -> list[MetricSpec]:
+    cols = [
+        MetricSpec("cd_mm", "mm", "lower", "Chamfer distance (unsquared, symmetric), mean over covered surfaces"),
+        MetricSpec("hd_mm", "mm", "lower", "Hausdorff distance (max of directed maxima), mean over covered surfaces"),
+        MetricSpec("hd95_mm", "mm", "lower", "HD95 (max of directed 95th percentiles), mean over covered surfaces"),
+        MetricSpec("abs_sdf_nodes_mm", "mm", "lower",
+                   "mean |true SDF| at the reconstruction mesh's nodes, pooled over covered surfaces"),
+    ]
+    for s in SURFACES:
+        cols += [
+            MetricSpec(f"cd_{s}_mm", "mm", "lower", f"Chamfer distance of {s}"),
+            MetricSpec(f"hd_{s}_mm", "mm", "lower", f"Hausdorff distance of {s}"),
+            MetricSpec(f"hd95_{s}_mm", "mm", "lower", f"HD95 of {s}"),
+        ]
+    return cols
+
+
+@metric("geometry", columns=_geometry_columns())
+def geometry(shape, observation, reconstruction, *, n_points: int = DEFAULT_N_POINTS,
+             resolution: int | None = None, seed: int = 0) -> dict[str, float]:
+    """CD/HD/HD95 per covered surface and their mean over covered surfaces, plus |SDF| at nodes.
+
+    Uncovered surfaces get no columns. `resolution` is passed to `reconstruction.mesh`.
+    """
+    del observation  # geometry compares against the ground truth only
+    if not reconstruction.covers:
+        raise ObservationError("the reconstruction covers no surface: geometry is not applicable")
+    out: dict[str, float] = {}
+    cds, hds, hd95s, node_err = [], [], [], []
+    for s in reconstruction.covers:
+        name = SURFACES[s]
+        rec = reconstruction_mesh(reconstruction, s, resolution)
+        gt = shape.mesh(s)
+        dist = surface_distances(rec, gt, n_points=n_points, seed=seed + s)
+        out[f"cd_{name}_mm"], out[f"hd_{name}_mm"], out[f"hd95_{name}_mm"] = dist.cd, dist.hd, dist.hd95
+        cds.append(dist.cd)
+        hds.append(dist.hd)
+        hd95s.append(dist.hd95)
+        node_err.append(np.abs(shape.sdf(rec[0], s)))
+    out["cd_mm"] = float(np.mean(cds))
+    out["hd_mm"] = float(np.mean(hds))
+    out["hd95_mm"] = float(np.mean(hd95s))
+    out["abs_sdf_nodes_mm"] = float(np.mean(np.concatenate(node_err)))
+    return out
