@@ -1,0 +1,166 @@
+"""Run one cell inside a worker process: shape -> observation -> fit -> metrics -> result dict.
+
+The result is a plain dict (picklable, arrays only under "artifacts") that the parent process
+writes to the store. Every random choice derives from the cell (see `Cell.observation_rng`
+and `Cell.method_seed`), so a cell gives the same numbers wherever it runs.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib.metadata
+import math
+import re
+import socket
+import sys
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core import registry as core
+from shapeuq.core.types import Context, MethodUnavailable, ObservationError
+from shapeuq.runners import registry as discovery
+from shapeuq.runners.suite import Cell
+
+# distribution name of each top-level module whose version goes into a row (when it was used)
+PACKAGES = {"shapeuq": "shapeuq", "numpy": "numpy", "scipy": "scipy", "torch": "torch",
+            "pyro": "pyro-ppl", "jax": "jax", "numpyro": "numpyro", "arviz": "arviz",
+            "open3d": "open3d", "trimesh": "trimesh", "skimage": "scikit-image"}
+_ATLASES: dict[str, Any] = {}
+
+
+def now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages this process has imported (from PACKAGES)."""
+    out = {}
+    for mod, dist in PACKAGES.items():
+        if mod in sys.modules:
+            try:
+                out[dist] = importlib.metadata.version(dist)
+            except importlib.metadata.PackageNotFoundError:
+                continue
+    return out
+
+
+def reset_peak_rss() -> None:
+    """Reset the kernel's peak-RSS counter (Linux) so that the next reading is this cell's peak."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        return
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory in MB since the last reset (VmHWM), or the process lifetime peak."""
+    try:
+        with open("/proc/self/status") as fh:
+            match = re.search(r"VmHWM:\s+(\d+)\s+kB", fh.read())
+        if match:
+            return int(match.group(1)) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def pin_threads() -> None:
+    """One thread for torch (when loaded); env vars already pin BLAS, OpenMP and XLA."""
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
+def _scalar(val: Any) -> Any:
+    if isinstance(val, np.generic):
+        val = val.item()
+    if isinstance(val, (bool, int, float, str)) or val is None:
+        return val
+    if isinstance(val, (list, tuple)) and all(isinstance(v, (bool, int, float, str)) for v in val):
+        return list(val)
+    return str(val)
+
+
+def _load_atlas(name: str) -> Any:
+    if name not in _ATLASES:
+        from shapeuq.methods.deepsdf.atlas import load_atlas
+
+        _ATLASES[name] = load_atlas(name)
+    return _ATLASES[name]
+
+
+def prepare(cell: Cell) -> None:
+    """Import the modules that registered the cell's pieces, then pin threads."""
+    for mod in cell.modules:
+        discovery.import_module(mod, strict=True)
+    pin_threads()
+
+
+def base_result(cell: Cell, status: str, error: str | None = None, **extra: Any) -> dict[str, Any]:
+    """A result dict with no metrics (used for failures decided by the parent, too)."""
+    result = {"key": cell.key, "status": status, "metrics": {}, "diagnostics": {}, "artifacts": {},
+              "runtime_s": None, "error": error, "versions": {"method": cell.method_version},
+              "host": socket.gethostname(), "started_at": now(), "finished_at": now()}
+    result.update(extra)
+    return result
+
+
+def run_cell(cell: Cell) -> dict[str, Any]:
+    """Run the cell and return its result; exceptions become `failed` with the traceback."""
+    started = now()
+    result = base_result(cell, "failed", started_at=started)
+    try:
+        prepare(cell)
+        reset_peak_rss()
+        shape = core.DATASETS.get(cell.dataset).load(cell.shape)
+        observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
+        cls = core.METHODS.get(cell.method)
+        method = cls(cls.make_params(cell.params))
+        context = Context(
+            seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
+            atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
+            truth=shape if "truth" in cls.needs else None,
+        )
+        try:
+            method.check(observation, context)
+        except (ObservationError, MethodUnavailable) as exc:
+            result.update(status="skipped", error=f"{type(exc).__name__}: {exc}")
+            return result
+        t0 = time.perf_counter()
+        reconstruction = method.fit(observation, context)
+        runtime = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        metrics: dict[str, float] = {}
+        for name in cell.metrics:
+            fn = core.METRIC_FUNCTIONS.get(name)
+            try:
+                values = fn(shape, observation, reconstruction, **cell.metric_options.get(name, {}))
+            except ObservationError:
+                continue  # surface not covered: its columns stay missing
+            for col, val in values.items():
+                if val is None:
+                    continue
+                val = float(val)
+                if math.isnan(val):
+                    raise ValueError(f"returned NaN in metric column {col!r} of metric function {name!r}")
+                metrics[col] = val
+        diagnostics = {k: _scalar(v) for k, v in reconstruction.diagnostics.items()}
+        for name, val in diagnostics.items():
+            if isinstance(val, float) and math.isnan(val):
+                raise ValueError(f"returned NaN in diagnostic {name!r} of method {cell.method!r}")
+        diagnostics.update(runtime_s=runtime, peak_rss_mb=peak_rss_mb(), metrics_s=time.perf_counter() - t1)
+        artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
+        result.update(status="ok", metrics=metrics, diagnostics=diagnostics, artifacts=artifacts,
+                      runtime_s=runtime)
+    except Exception:  # noqa: BLE001 - a failing cell is recorded, the run goes on
+        result.update(status="failed", error=traceback.format_exc(limit=30))
+    finally:
+        result["versions"] = {"method": cell.method_version, **package_versions()}
+        result["finished_at"] = now()
+    return result

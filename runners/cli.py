@@ -1,0 +1,196 @@
+"""The `shapeuq` command line: list, run, status, export, publish.
+
+Every command accepts `--plugin MODULE` (repeatable) to import extra methods, datasets,
+scenarios or metrics registered by that module; entry points of group `shapeuq.methods`
+are loaded automatically. Logs go to stderr, results to the store and to files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from shapeuq.core.registry import RegistryError
+
+DEFAULT_RESULTS = "results"
+LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "suites")
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+def _discover(args: argparse.Namespace):
+    from shapeuq.runners.registry import discover
+
+    return discover(tuple(args.plugin or ()))
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    if args.kind == "suites":
+        from shapeuq.runners.suite import SUITES_DIR, suite_names, tomllib
+
+        for name in suite_names():
+            desc = tomllib.loads((SUITES_DIR / f"{name}.toml").read_text()).get("description", "")
+            print(f"{name:<24} {desc}")
+        return 0
+    from shapeuq.runners.registry import listing
+
+    found = _discover(args)
+    for name, status, detail in listing(args.kind):
+        print(f"{name:<28} {status:<12} {detail}")
+    other = {m: r for m, r in found.failed_modules.items() if ".methods." not in m or args.kind != "methods"}
+    if other:
+        _log(f"note: {len(other)} module(s) could not be imported, their entries are missing:")
+        for mod, reason in sorted(other.items()):
+            _log(f"  {mod}: {reason}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from shapeuq.runners.execute import run_plan
+    from shapeuq.runners.store import Store
+    from shapeuq.runners.suite import load_suite
+
+    _discover(args)
+    suite = load_suite(args.suite)
+    cells = suite.select(only=_split(args.only), methods=_split(args.methods))
+    if args.scheduler and args.executor != "dask":
+        raise ValueError("--scheduler needs --executor dask")
+    if not cells:
+        _log(f"suite {suite.name!r} has no cells to run")
+        return 0
+    with Store(args.results) as store:
+        try:
+            counts = run_plan(cells, store, suite=suite.name, executor=args.executor, jobs=args.jobs,
+                              scheduler=args.scheduler, fresh=args.fresh, quiet=args.quiet)
+        except KeyboardInterrupt:
+            _log(f"interrupted: finished cells are in {store.path}; run the same command again to resume")
+            return 130
+    computed = sum(counts.values())
+    summary = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+    _log(f"{suite.name}: {len(cells)} cells, {len(cells) - computed} already ok, computed {computed}"
+         + (f" ({summary})" if summary else "") + f"; results in {Path(args.results) / 'results.sqlite'}")
+    return 0
+
+
+def _split(val: str | None) -> list[str] | None:
+    return [v.strip() for v in val.split(",") if v.strip()] if val else None
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from shapeuq.runners.store import STATUSES, Store
+
+    with Store(args.results, create=False) as store:
+        suites = [args.suite] if args.suite else store.suites()
+        print(f"{'suite':<12} {'experiment':<20} " + " ".join(f"{s:>8}" for s in STATUSES) + f" {'missing':>8}")
+        for suite in suites:
+            counts = store.counts(suite)
+            missing = store.planned(suite) - sum(sum(c.values()) for c in counts.values())
+            for exp, per in counts.items():
+                print(f"{suite:<12} {exp:<20} " + " ".join(f"{per[s]:>8}" for s in STATUSES) + f" {'':>8}")
+            if missing:
+                print(f"{suite:<12} {'(not run yet)':<20} " + " ".join(f"{'':>8}" for _ in STATUSES) + f" {missing:>8}")
+    return 0
+
+
+def export_frame(results: str, suite: str | None = None):
+    """One row per cell: experiment, method, shape, scenario, repetition, status, runtime_s, metrics..."""
+    import pandas as pd
+
+    from shapeuq.runners.store import Store
+
+    with Store(results, create=False) as store:
+        rows = store.rows(suite=suite)
+        order = [c["name"] for c in store.columns()]
+    seen = {k for r in rows for k in r["metrics"]}
+    metric_cols = [c for c in order if c in seen] + sorted(seen - set(order))
+    base = ["experiment", "method", "shape", "scenario", "repetition", "status", "runtime_s"]
+    records = [{"experiment": r["experiment"], "method": r["method_label"], "shape": r["shape"],
+                "scenario": r["scenario_label"], "repetition": r["repetition"], "status": r["status"],
+                "runtime_s": r["runtime_s"], **{c: r["metrics"].get(c) for c in metric_cols}} for r in rows]
+    return pd.DataFrame.from_records(records, columns=base + metric_cols)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    frame = export_frame(args.results, args.suite)
+    out = Path(args.out or Path(args.results) / f"cells.{args.format}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if args.format == "csv":
+        frame.to_csv(out, index=False)
+    else:
+        frame.to_parquet(out, index=False)
+    _log(f"wrote {len(frame)} cells to {out}")
+    return 0
+
+
+def cmd_publish(args: argparse.Namespace) -> int:
+    from shapeuq.leaderboard.publish import publish
+
+    for path in publish(args.results, args.out, args.suite):
+        _log(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--plugin", action="append", metavar="MODULE",
+                        help="import MODULE to register extra methods/datasets/scenarios/metrics (repeatable)")
+    results = argparse.ArgumentParser(add_help=False)
+    results.add_argument("--results", default=DEFAULT_RESULTS, metavar="DIR",
+                         help=f"results directory holding results.sqlite (default: {DEFAULT_RESULTS}/)")
+
+    parser = argparse.ArgumentParser(prog="shapeuq", description="Benchmark suite for uncertainty "
+                                     "quantification in cardiac shape reconstruction.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("list", parents=[common], help="list registered methods, datasets, ... or suites",
+                       description="List what is registered (unavailable methods with the reason).")
+    p.add_argument("kind", nargs="?", default="methods", choices=LIST_KINDS)
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("run", parents=[common, results], help="run a suite (resumes; skips cells already ok)",
+                       description="Run the cells of a suite that are not yet ok in the results store.")
+    p.add_argument("suite", help="suite name (runners/suites/NAME.toml) or path to a .toml file")
+    p.add_argument("--only", metavar="EXPERIMENT[,...]", help="run only these experiments")
+    p.add_argument("--methods", metavar="A,B", help="run only these methods (names or labels)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: one per core)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--fresh", action="store_true", help="recompute cells that are already ok")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("status", parents=[common, results], help="cell counts per experiment and status",
+                       description="Cell counts per suite, experiment and status.")
+    p.add_argument("--suite", help="only this suite")
+    p.set_defaults(func=cmd_status)
+
+    p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
+                       description="Export one row per cell: experiment, method, shape, scenario, repetition, "
+                                   "status, runtime_s, then one column per metric.")
+    p.add_argument("--format", choices=("csv", "parquet"), required=True)
+    p.add_argument("--out", metavar="FILE", help="output file (default: DIR/cells.FORMAT)")
+    p.add_argument("--suite", help="only this suite")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("publish", parents=[common, results], help="write the leaderboard tables",
+                       description="Write a Markdown table and a CSV per experiment with a provenance header.")
+    p.add_argument("--suite", help="suite to publish (default: the last one run)")
+    p.add_argument("--out", default="leaderboard", metavar="DIR", help="output folder (default: leaderboard/)")
+    p.set_defaults(func=cmd_publish)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, RegistryError, FileNotFoundError, ImportError) as exc:
+        _log(f"shapeuq {args.command}: error: {exc}")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

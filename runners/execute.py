@@ -1,0 +1,240 @@
+"""Execution: run a plan of cells on local worker processes or a Dask cluster; write the store.
+
+Both executors run each cell in a `WorkerProcess` (one thread, hard timeout by killing it,
+a dead worker is recorded and replaced), so they give identical rows. Only this process
+writes the store, one transaction per finished cell; Ctrl-C kills the workers and leaves
+every finished cell in the store.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from multiprocessing.connection import wait
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from shapeuq.core import registry as core
+from shapeuq.runners.cell import base_result, now
+from shapeuq.runners.store import STATUSES, Store
+from shapeuq.runners.suite import Cell
+from shapeuq.runners.worker import WorkerProcess
+
+OnResult = Callable[[Cell, dict[str, Any]], None]
+
+
+def default_jobs() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def timeout_result(cell: Cell) -> dict[str, Any]:
+    return base_result(cell, "timeout", f"cell exceeded its time limit of {cell.timeout_s:g} s; "
+                                        "the worker was killed (raise timeout_s in the suite to allow more)")
+
+
+def run_local(cells: list[Cell], on_result: OnResult, jobs: int) -> None:
+    """Run cells on `jobs` persistent worker processes; call on_result(cell, result) for each."""
+    pending = list(reversed(cells))
+    workers = [WorkerProcess() for _ in range(max(1, min(jobs, len(cells))))]
+    try:
+        while pending or any(w.busy for w in workers):
+            for i, w in enumerate(workers):
+                if not w.busy and pending:
+                    try:
+                        w.submit(pending[-1])
+                    except (BrokenPipeError, OSError):  # died while idle: replace it, keep the cell
+                        w.kill()
+                        workers[i] = WorkerProcess()
+                        continue
+                    pending.pop()
+            busy = [w for w in workers if w.busy]
+            if not busy:
+                continue
+            limit = max(0.0, min(w.deadline for w in busy) - time.monotonic())
+            ready = wait([w.rx for w in busy], timeout=min(limit, 1.0))
+            for w in busy:
+                if w.rx in ready:
+                    cell = w.cell
+                    kind, payload = w.receive()
+                    if kind == "result":
+                        on_result(cell, payload)
+                    elif kind == "died":
+                        on_result(cell, base_result(cell, "failed", payload))
+                        _replace(workers, w)
+                elif time.monotonic() >= w.deadline:
+                    cell = w.cell
+                    w.kill()
+                    on_result(cell, timeout_result(cell))
+                    _replace(workers, w)
+    finally:
+        for w in workers:
+            w.stop() if not w.busy else w.kill()
+
+
+def _replace(workers: list[WorkerProcess], dead: WorkerProcess) -> None:
+    dead.kill()
+    workers[workers.index(dead)] = WorkerProcess()
+
+
+_THREAD = threading.local()
+
+
+def run_isolated(cell: Cell) -> dict[str, Any]:
+    """Run one cell in this thread's persistent worker process (the Dask task body)."""
+    worker = getattr(_THREAD, "worker", None)
+    if worker is None or worker.proc.poll() is not None:
+        worker = _THREAD.worker = WorkerProcess()
+    worker.submit(cell)
+    while True:
+        ready = wait([worker.rx], timeout=max(0.0, worker.deadline - time.monotonic()))
+        if ready:
+            kind, payload = worker.receive()
+            if kind == "result":
+                return payload
+            if kind == "died":
+                worker.kill()
+                _THREAD.worker = None
+                return base_result(cell, "failed", payload)
+        elif time.monotonic() >= worker.deadline:
+            worker.kill()
+            _THREAD.worker = None
+            return timeout_result(cell)
+
+
+def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs: int) -> None:
+    """Run cells as Dask tasks (a LocalCluster of `jobs` one-thread workers without a scheduler)."""
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=True,
+                               dashboard_address=None, env=_dask_worker_env())
+        client = Client(cluster)
+    try:
+        futures = {client.submit(run_isolated, cell, key=f"cell-{cell.key}", pure=False, retries=0): cell
+                   for cell in cells}
+        for future in as_completed(futures):
+            cell = futures[future]
+            try:
+                result = future.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. the Dask worker itself was lost
+                result = base_result(cell, "failed", f"dask task failed: {exc!r}")
+            on_result(cell, result)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _dask_worker_env() -> dict[str, str]:
+    paths = [p for p in sys.path if p and os.path.isdir(p)]
+    return {"PYTHONPATH": os.pathsep.join(dict.fromkeys(paths))}
+
+
+def git_revision(where: Path | None = None) -> str:
+    """The git revision of the package (with '+dirty' for local changes), or 'unknown'."""
+    root = where or Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=root, capture_output=True,
+                             text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    return (rev + ("+dirty" if dirty else "")) if rev else "unknown"
+
+
+def metric_columns(cells: Iterable[Cell]) -> list[tuple]:
+    """(name, unit, direction, doc, function, position) of the metric columns the cells produce."""
+    out, seen = [], set()
+    for cell in cells:
+        for fn_name in cell.metrics:
+            fn = core.METRIC_FUNCTIONS.get(fn_name)
+            for spec in getattr(fn, "columns", ()):
+                if spec.name not in seen:
+                    seen.add(spec.name)
+                    out.append((spec.name, spec.unit, spec.direction, spec.doc, fn_name, len(out)))
+    return out
+
+
+class Progress:
+    """tqdm bar on stderr with done / failed / timeout / remaining counts (off when quiet)."""
+
+    def __init__(self, total: int, quiet: bool, already: int):
+        self.counts: Counter[str] = Counter()
+        self.total = total
+        self.bar = None
+        if not quiet:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="cell", file=sys.stderr, dynamic_ncols=True,
+                            desc=f"cells ({already} already done)" if already else "cells")
+            self._postfix()
+
+    def _postfix(self) -> None:
+        done = sum(self.counts.values())
+        self.bar.set_postfix_str(
+            f"ok={self.counts['ok']} failed={self.counts['failed']} timeout={self.counts['timeout']} "
+            f"skipped={self.counts['skipped']} remaining={self.total - done}", refresh=False)
+
+    def update(self, status: str) -> None:
+        self.counts[status] += 1
+        if self.bar is not None:
+            self._postfix()
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
+             scheduler: str | None = None, fresh: bool = False, quiet: bool = False) -> dict[str, int]:
+    """Run the cells not already `ok` (all with fresh) and write each result; return status counts.
+
+    Cells of unavailable methods are recorded as `skipped` with the reason, without running.
+    """
+    if executor not in ("local", "dask"):
+        raise ValueError(f"unknown executor {executor!r}; choose local or dask")
+    jobs = jobs or default_jobs()
+    store.plan(suite, cells, metric_columns(cells))
+    done = store.statuses()
+    todo = [c for c in cells if fresh or done.get(c.key) != "ok"]
+    progress = Progress(len(todo), quiet, already=len(cells) - len(todo))
+    t0 = time.monotonic()
+    run_id = store.start_run(suite=suite, started_at=now(),
+                             cores=os.cpu_count(), jobs=jobs, executor=executor, git_revision=git_revision(),
+                             planned=len(cells), computed=0, outcome="running")
+
+    def on_result(cell: Cell, result: dict[str, Any]) -> None:
+        store.write(cell, result)
+        progress.update(result["status"])
+
+    outcome = "interrupted"
+    try:
+        runnable = []
+        for cell in todo:
+            if cell.unavailable:
+                on_result(cell, base_result(cell, "skipped", f"method unavailable: {cell.unavailable}"))
+            else:
+                runnable.append(cell)
+        if runnable:
+            if executor == "local":
+                run_local(runnable, on_result, jobs)
+            else:
+                run_dask(runnable, on_result, scheduler, jobs)
+        outcome = "complete"
+    finally:
+        progress.close()
+        store.finish_run(run_id, finished_at=now(), computed=sum(progress.counts.values()),
+                         wall_s=time.monotonic() - t0, outcome=outcome)
+    return {s: progress.counts[s] for s in STATUSES}

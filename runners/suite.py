@@ -1,0 +1,385 @@
+"""Suites: TOML files that define a grid of cells, validated against the registries, and the plan.
+
+Schema (every key checked; unknown keys, names and bad values name the file, key and the
+allowed values)::
+
+    name = "smoke"            description = "..."     seed = 0     atlas = "default"
+    [defaults]                # timeout_s, repetitions, dataset, shapes (list of ids or a split)
+    [experiments.<experiment>]            # optional shapes, repetitions, timeout_s, dataset
+    [[experiments.<experiment>.methods]]  # method, label, params = {...}, sweep = {param = [...]}
+    [[experiments.<experiment>.scenarios]]# scenario, label, params = {...}, sweep = {...}
+
+A cell is (experiment, method + params, shape, scenario + params, repetition); its key is a
+sha256 over the canonical JSON of its definition and the method's code version.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import inspect
+import itertools
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core import registry as core
+from shapeuq.runners import registry as discovery
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SUITES_DIR = Path(__file__).parent / "suites"
+SPLITS = ("train", "test", "all")
+TOP_KEYS = ("name", "description", "seed", "atlas", "defaults", "experiments")
+DEFAULT_KEYS = ("timeout_s", "repetitions", "dataset", "shapes")
+EXPERIMENT_KEYS = ("shapes", "repetitions", "timeout_s", "dataset", "methods", "scenarios")
+ENTRY_KEYS = {"methods": ("method", "label", "params", "sweep"),
+              "scenarios": ("scenario", "label", "params", "sweep")}
+
+
+class SuiteError(ValueError):
+    """A suite file is invalid; the message names the file, the key and the allowed values."""
+
+
+def canonical_json(obj: Any) -> str:
+    """Stable JSON (sorted keys, no spaces; tuples as lists, numpy scalars as numbers)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, (tuple, set, frozenset)):
+        return list(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"value {obj!r} of type {type(obj).__name__} cannot go into a cell definition")
+
+
+def _digest_words(text: str) -> list[int]:
+    digest = hashlib.sha256(text.encode()).digest()
+    return [int.from_bytes(digest[i:i + 4], "little") for i in range(0, 16, 4)]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Everything a worker needs to run one cell (picklable); `key` identifies it in the store."""
+
+    suite: str
+    experiment: str
+    method: str
+    method_label: str
+    params: dict[str, Any]
+    method_version: str
+    dataset: str
+    shape: str
+    scenario: str
+    scenario_label: str
+    scenario_params: dict[str, Any]
+    repetition: int
+    seed: int
+    atlas: str
+    timeout_s: float
+    metrics: tuple[str, ...]
+    metric_options: dict[str, dict[str, Any]]
+    modules: tuple[str, ...]
+    reference: bool = False
+    unavailable: str | None = None
+    key: str = field(default="", compare=False)
+
+    def definition(self) -> dict[str, Any]:
+        """The fields that define the cell (and so its key)."""
+        return {
+            "experiment": self.experiment, "method": self.method, "params": self.params,
+            "method_version": self.method_version, "dataset": self.dataset, "shape": self.shape,
+            "scenario": self.scenario, "scenario_params": self.scenario_params,
+            "repetition": self.repetition, "seed": self.seed, "atlas": self.atlas,
+        }
+
+    def with_key(self) -> Cell:
+        key = hashlib.sha256(canonical_json(self.definition()).encode()).hexdigest()
+        return dataclasses.replace(self, key=key)
+
+    def observation_rng(self) -> np.random.Generator:
+        """Same for every method and experiment that share dataset, shape, scenario and repetition."""
+        text = canonical_json([self.dataset, self.shape, self.scenario, self.scenario_params, self.repetition])
+        return np.random.default_rng(np.random.SeedSequence([self.seed, *_digest_words(text)]))
+
+    def method_seed(self) -> int:
+        """The method's seed, derived from (suite seed, cell key); fits in a signed 32-bit int."""
+        seq = np.random.SeedSequence([self.seed, *_digest_words(self.key)])
+        return int(seq.generate_state(1, dtype=np.uint32)[0] >> 1)
+
+
+@dataclass
+class Suite:
+    """A validated suite and its cells (in a deterministic order)."""
+
+    name: str
+    description: str
+    path: Path
+    seed: int
+    atlas: str
+    cells: list[Cell]
+
+    @property
+    def experiments(self) -> list[str]:
+        return sorted({c.experiment for c in self.cells}, key=[c.experiment for c in self.cells].index)
+
+    def select(self, only: list[str] | None = None, methods: list[str] | None = None) -> list[Cell]:
+        """The cells of the given experiments and methods (names or labels); unknown ones are errors."""
+        cells = self.cells
+        if only:
+            known = self.experiments
+            bad = [e for e in only if e not in known]
+            if bad:
+                raise SuiteError(f"--only {','.join(bad)}: not in suite {self.name!r}; "
+                                 f"its experiments are {', '.join(known)}")
+            cells = [c for c in cells if c.experiment in only]
+        if methods:
+            known = sorted({c.method for c in cells} | {c.method_label for c in cells})
+            bad = [m for m in methods if m not in known]
+            if bad:
+                raise SuiteError(f"--methods {','.join(bad)}: not in the selected cells of suite "
+                                 f"{self.name!r}; choose among {', '.join(known)}")
+            cells = [c for c in cells if c.method in methods or c.method_label in methods]
+        return cells
+
+
+def suite_path(name_or_path: str) -> Path:
+    """A suite name (a file in runners/suites/) or a path to a TOML file."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise SuiteError(f"suite file {path} does not exist")
+        return path
+    path = SUITES_DIR / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise SuiteError(f"unknown suite {name_or_path!r}; choose one of {', '.join(suite_names())} "
+                         "or give a path to a .toml file")
+    return path
+
+
+def suite_names() -> list[str]:
+    return sorted(p.stem for p in SUITES_DIR.glob("*.toml"))
+
+
+class _Checker:
+    """Helpers that raise SuiteError with the file and the key path."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, where: str, msg: str) -> SuiteError:
+        return SuiteError(f"{self.path}: {where}: {msg}")
+
+    def keys(self, table: Any, allowed: tuple[str, ...], where: str) -> dict:
+        if not isinstance(table, dict):
+            raise self.fail(where, f"must be a table, got {type(table).__name__}")
+        unknown = sorted(set(table) - set(allowed))
+        if unknown:
+            raise self.fail(where, f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(allowed)}")
+        return table
+
+    def integer(self, val: Any, where: str, minimum: int) -> int:
+        if isinstance(val, bool) or not isinstance(val, int) or val < minimum:
+            raise self.fail(where, f"must be an integer >= {minimum}, got {val!r}")
+        return val
+
+    def positive(self, val: Any, where: str) -> float:
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not val > 0:
+            raise self.fail(where, f"must be a positive number of seconds, got {val!r}")
+        return float(val)
+
+    def string(self, val: Any, where: str) -> str:
+        if not isinstance(val, str) or not val:
+            raise self.fail(where, f"must be a non-empty string, got {val!r}")
+        return val
+
+    def name(self, val: Any, reg: core.Registry, where: str) -> str:
+        val = self.string(val, where)
+        if val not in reg:
+            raise self.fail(where, f"unknown {reg.kind} {val!r}; allowed: {', '.join(reg.names()) or '(none)'}")
+        return val
+
+
+def _scenario_params(fn: Any, values: dict, check: _Checker, where: str) -> dict[str, Any]:
+    """Validate scenario keywords against its signature; return all parameters with defaults filled in."""
+    sig = inspect.signature(fn)
+    params = list(sig.parameters.values())[2:]  # (shape, rng, **params)
+    defaults = {p.name: p.default for p in params
+                if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+    unknown = sorted(set(values) - set(defaults))
+    if unknown:
+        raise check.fail(where, f"unknown parameter(s) {', '.join(unknown)}; allowed: {', '.join(defaults) or '(none)'}")
+    out = {}
+    for name, default in defaults.items():
+        if name not in values:
+            if default is inspect.Parameter.empty:
+                raise check.fail(where, f"parameter {name!r} is required")
+            out[name] = default
+            continue
+        val = values[name]
+        if default is not inspect.Parameter.empty and default is not None and val is not None:
+            if isinstance(default, bool) != isinstance(val, bool):
+                raise check.fail(f"{where}.{name}", f"must be true or false like its default, got {val!r}")
+            if isinstance(default, (int, float)) and not isinstance(default, bool):
+                if not isinstance(val, (int, float)) or isinstance(val, bool):
+                    raise check.fail(f"{where}.{name}", f"must be a number, got {val!r}")
+                if isinstance(default, float):
+                    val = float(val)
+            elif isinstance(default, str) and not isinstance(val, str):
+                raise check.fail(f"{where}.{name}", f"must be a string, got {val!r}")
+            elif isinstance(default, (tuple, list)) and not isinstance(val, (tuple, list)):
+                raise check.fail(f"{where}.{name}", f"must be a list, got {val!r}")
+        out[name] = val
+    return json.loads(canonical_json(out))
+
+
+def _variants(entry: dict, kind: str, check: _Checker, where: str) -> list[tuple[str, dict]]:
+    """Expand an entry's `sweep` into (label, params) variants (cartesian product over sweep keys)."""
+    base = entry.get("params", {})
+    if not isinstance(base, dict):
+        raise check.fail(f"{where}.params", "must be a table of parameter = value")
+    sweep = entry.get("sweep", {})
+    if not isinstance(sweep, dict):
+        raise check.fail(f"{where}.sweep", "must be a table of parameter = [values]")
+    for key, vals in sweep.items():
+        if not isinstance(vals, list) or not vals:
+            raise check.fail(f"{where}.sweep.{key}", f"must be a non-empty list of values, got {vals!r}")
+        if key in base:
+            raise check.fail(f"{where}.sweep.{key}", "is also set in params; set it in one place")
+    label = entry.get("label", entry[kind[:-1]])
+    check.string(label, f"{where}.label")
+    if not sweep:
+        return [(label, dict(base))]
+    keys = list(sweep)
+    out = []
+    for combo in itertools.product(*(sweep[k] for k in keys)):
+        params = {**base, **dict(zip(keys, combo))}
+        suffix = ",".join(f"{k}={v}" for k, v in zip(keys, combo))
+        out.append((f"{label}[{suffix}]", params))
+    return out
+
+
+def _shape_ids(dataset: Any, shapes: Any, name: str, check: _Checker, where: str) -> list[str]:
+    if isinstance(shapes, str):
+        if shapes not in SPLITS:
+            raise check.fail(where, f"unknown split {shapes!r}; give one of {', '.join(SPLITS)} or a list of shape ids")
+        ids = list(dataset.ids(shapes))
+        if not ids:
+            raise check.fail(where, f"split {shapes!r} of dataset {name!r} is empty")
+        return ids
+    if not isinstance(shapes, list) or not shapes or not all(isinstance(s, str) for s in shapes):
+        raise check.fail(where, f"must be a split ({', '.join(SPLITS)}) or a non-empty list of shape ids, got {shapes!r}")
+    known = list(dataset.ids("all"))
+    bad = [s for s in shapes if s not in known]
+    if bad:
+        raise check.fail(where, f"unknown shape id(s) {', '.join(bad)} in dataset {name!r}; "
+                                f"allowed: {', '.join(known[:20])}{' ...' if len(known) > 20 else ''}")
+    return list(shapes)
+
+
+def load_suite(name_or_path: str) -> Suite:
+    """Read, validate and expand a suite into its cells. Call `discover()` first."""
+    path = suite_path(name_or_path)
+    check = _Checker(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SuiteError(f"{path}: not valid TOML: {exc}") from None
+    check.keys(data, TOP_KEYS, "top level")
+    name = check.string(data.get("name", path.stem), "name")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise check.fail("description", "must be a string")
+    seed = check.integer(data.get("seed", 0), "seed", 0)
+    atlas = check.string(data.get("atlas", "default"), "atlas")
+    defaults = check.keys(data.get("defaults", {}), DEFAULT_KEYS, "[defaults]")
+    experiments = data.get("experiments", {})
+    if not isinstance(experiments, dict):
+        raise check.fail("experiments", "must be a table of [experiments.<name>] tables")
+
+    cells: list[Cell] = []
+    for exp_name, table in experiments.items():
+        where = f"[experiments.{exp_name}]"
+        check.keys(table, EXPERIMENT_KEYS, where)
+        check.name(exp_name, core.EXPERIMENTS, where)
+        experiment = core.EXPERIMENTS.get(exp_name)
+        try:
+            metric_names = experiment.metric_names()
+        except (KeyError, ValueError) as exc:
+            raise check.fail(where, str(exc)) from None
+        options = dict(experiment.metric_options)
+        merged = {**defaults, **{k: v for k, v in table.items() if k in DEFAULT_KEYS}}
+        for key in ("dataset", "shapes"):
+            if key not in merged:
+                raise check.fail(where, f"no {key!r}: set it here or in [defaults]")
+        timeout_s = check.positive(merged.get("timeout_s", 600), f"{where}.timeout_s")
+        reps = check.integer(merged.get("repetitions", 1), f"{where}.repetitions", 1)
+        ds_name = check.name(merged["dataset"], core.DATASETS, f"{where}.dataset")
+        dataset = core.DATASETS.get(ds_name)
+        shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
+
+        methods: list[tuple[str, str, Any]] = []
+        for i, entry in enumerate(table.get("methods", [])):
+            ewhere = f"{where}.methods[{i}]"
+            check.keys(entry, ENTRY_KEYS["methods"], ewhere)
+            if "method" not in entry:
+                raise check.fail(ewhere, "needs a 'method' key")
+            mname = check.name(entry["method"], core.METHODS, f"{ewhere}.method")
+            cls = core.METHODS.get(mname)
+            for label, values in _variants(entry, "methods", check, ewhere):
+                try:
+                    params = cls.make_params(values, where=f"{path}: {ewhere}.params")
+                except (ValueError, TypeError) as exc:
+                    raise SuiteError(str(exc)) from None
+                methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params)))))
+        scenarios: list[tuple[str, str, dict]] = []
+        for i, entry in enumerate(table.get("scenarios", [])):
+            ewhere = f"{where}.scenarios[{i}]"
+            check.keys(entry, ENTRY_KEYS["scenarios"], ewhere)
+            if "scenario" not in entry:
+                raise check.fail(ewhere, "needs a 'scenario' key")
+            sname = check.name(entry["scenario"], core.SCENARIOS, f"{ewhere}.scenario")
+            fn = core.SCENARIOS.get(sname)
+            for label, values in _variants(entry, "scenarios", check, ewhere):
+                scenarios.append((sname, label, _scenario_params(fn, values, check, f"{ewhere}.params")))
+        for kind, items in (("method", methods), ("scenario", scenarios)):
+            if not items:
+                raise check.fail(where, f"lists no {kind}s; add [[experiments.{exp_name}.{kind}s]] entries")
+            labels = [label for _, label, _ in items]
+            dup = sorted({lab for lab in labels if labels.count(lab) > 1})
+            if dup:
+                raise check.fail(where, f"{kind} label(s) {', '.join(dup)} used twice; give each entry a distinct 'label'")
+
+        base_modules = [discovery.origin("experiments", exp_name), discovery.origin("datasets", ds_name)]
+        base_modules += [discovery.origin("metrics", m) for m in metric_names]
+        for mname, mlabel, mparams in methods:
+            cls = core.METHODS.get(mname)
+            unavailable = discovery.method_unavailable(mname)
+            for sname, slabel, sparams in scenarios:
+                modules = tuple(dict.fromkeys(
+                    base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]))
+                for shape in shapes:
+                    for rep in range(reps):
+                        cells.append(Cell(
+                            suite=name, experiment=exp_name, method=mname, method_label=mlabel,
+                            params=mparams, method_version=str(cls.version), dataset=ds_name,
+                            shape=shape, scenario=sname, scenario_label=slabel,
+                            scenario_params=sparams, repetition=rep, seed=seed, atlas=atlas,
+                            timeout_s=timeout_s, metrics=tuple(metric_names),
+                            metric_options=options, modules=modules, reference=bool(cls.reference),
+                            unavailable=unavailable,
+                        ).with_key())
+    keys = [c.key for c in cells]
+    if len(set(keys)) != len(keys):
+        raise SuiteError(f"{path}: two entries define the same cell; remove the duplicate method or scenario entry")
+    return Suite(name=name, description=description, path=path, seed=seed, atlas=atlas, cells=cells)

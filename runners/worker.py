@@ -1,0 +1,147 @@
+"""Worker processes: one persistent child per slot, pinned to one thread, killed with its parent.
+
+The parent starts `python -m shapeuq.runners.worker RFD WFD` with two pipes (not stdout, so a
+method's prints do not corrupt the protocol). Protocol: parent sends a Cell (or None to stop);
+the child answers ("started", key) once the cell's modules are imported and then
+("result", dict). A plain subprocess (not multiprocessing) so that Dask's daemonic worker
+processes can start one too.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+THREAD_ENV = {
+    "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1", "VECLIB_MAXIMUM_THREADS": "1",
+    "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
+    "TF_NUM_INTRAOP_THREADS": "1", "TF_NUM_INTEROP_THREADS": "1",
+}
+IMPORT_GRACE_S = 300.0  # time allowed for a cell's imports before its own timeout starts
+
+
+def worker_env() -> dict[str, str]:
+    """The parent's environment plus one-thread pinning and the parent's sys.path."""
+    env = dict(os.environ)
+    env.update(THREAD_ENV)
+    if "XLA_FLAGS" in os.environ and "xla_cpu_multi_thread_eigen" not in os.environ["XLA_FLAGS"]:
+        env["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {THREAD_ENV['XLA_FLAGS']}"
+    paths = [p for p in sys.path if p and os.path.isdir(p)]
+    env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
+    return env
+
+
+class WorkerProcess:
+    """A child process that runs cells one at a time; the parent enforces timeouts by killing it."""
+
+    def __init__(self) -> None:
+        c_read, p_write = os.pipe()
+        p_read, c_write = os.pipe()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "shapeuq.runners.worker", str(c_read), str(c_write)],
+            pass_fds=(c_read, c_write), env=worker_env(), stdin=subprocess.DEVNULL,
+        )
+        os.close(c_read)
+        os.close(c_write)
+        self.tx = Connection(p_write, readable=False)
+        self.rx = Connection(p_read, writable=False)
+        self.cell: Any = None
+        self.deadline = float("inf")
+
+    @property
+    def busy(self) -> bool:
+        return self.cell is not None
+
+    def submit(self, cell: Any) -> None:
+        self.cell = cell
+        self.deadline = time.monotonic() + cell.timeout_s + IMPORT_GRACE_S
+        self.tx.send(cell)
+
+    def receive(self) -> tuple[str, Any]:
+        """Read one message: ("started", key), ("result", dict) or ("died", reason)."""
+        try:
+            kind, payload = self.rx.recv()
+        except (EOFError, OSError, ConnectionResetError):
+            return "died", self._death_reason()
+        if kind == "started":
+            self.deadline = time.monotonic() + self.cell.timeout_s
+        elif kind == "result":
+            self.cell = None
+            self.deadline = float("inf")
+        return kind, payload
+
+    def _death_reason(self) -> str:
+        try:
+            code = self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            code = self.proc.returncode
+        if code is not None and code < 0:
+            try:
+                name = signal.Signals(-code).name
+            except ValueError:
+                name = f"signal {-code}"
+            hint = " (out of memory?)" if -code == signal.SIGKILL else ""
+            return f"worker process died with {name}{hint}"
+        return f"worker process exited with code {code}"
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+        for conn in (self.tx, self.rx):
+            try:
+                conn.close()
+            except OSError:
+                pass
+
+    def stop(self) -> None:
+        """Ask the worker to exit, then make sure it has."""
+        try:
+            self.tx.send(None)
+            self.proc.wait(timeout=5)
+        except (OSError, subprocess.TimeoutExpired, BrokenPipeError):
+            pass
+        self.kill()
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel sends SIGKILL to this process when its parent (thread) exits."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except OSError:
+        return
+
+
+def main(read_fd: int, write_fd: int) -> None:
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    rx = Connection(read_fd, writable=False)
+    tx = Connection(write_fd, readable=False)
+    from shapeuq.runners.cell import prepare, run_cell
+
+    while True:
+        try:
+            cell = rx.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if cell is None:
+            return
+        try:
+            prepare(cell)
+        except Exception:  # noqa: BLE001 - run_cell imports again and records the traceback
+            pass
+        tx.send(("started", cell.key))
+        tx.send(("result", run_cell(cell)))
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]), int(sys.argv[2]))
