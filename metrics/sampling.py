@@ -1,0 +1,114 @@
+"""Sampling diagnostics (bulk ESS, rank-normalised split R-hat, ESS per cost) and cost columns.
+
+Estimators (named in docs/metrics.md): ArviZ's `ess(method="bulk")` (rank-normalised bulk ESS,
+Vehtari et al. 2021) and `rhat(method="rank")` (rank-normalised split R-hat, the max of the
+bulk and folded versions). The math is `ess_bulk` and `rhat` on arrays (chains, draws, D);
+`sampling` and `cost` are the registered metrics reading a reconstruction's artifacts and diagnostics.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from shapeuq.core.registry import MetricSpec, metric
+from shapeuq.core.types import ObservationError
+
+
+def _as_chains(samples: np.ndarray) -> np.ndarray:
+    x = np.asarray(samples, dtype=np.float64)
+    if x.ndim == 2:
+        x = x[:, :, None]
+    if x.ndim != 3:
+        raise ValueError(f"samples must have shape (chains, draws) or (chains, draws, D), got {x.shape}")
+    if x.shape[1] < 4:
+        raise ValueError(f"need at least 4 draws per chain for ESS/R-hat, got {x.shape[1]}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("samples contain NaN or inf; the sampler diverged or failed")
+    return x
+
+
+def _arviz(fn_name: str, x: np.ndarray, **kw) -> np.ndarray:
+    import arviz as az
+
+    logging.getLogger("arviz").setLevel(logging.ERROR)  # single-chain shape warnings are expected
+    ds = az.convert_to_dataset(x)
+    return np.asarray(getattr(az, fn_name)(ds, **kw)["x"].values, dtype=np.float64).reshape(-1)
+
+
+def ess_bulk(samples: np.ndarray) -> np.ndarray:
+    """Bulk ESS (rank-normalised, ArviZ `ess(method="bulk")`) per dimension, summed over chains."""
+    return _arviz("ess", _as_chains(samples), method="bulk")
+
+
+def rhat(samples: np.ndarray) -> np.ndarray:
+    """Rank-normalised split R-hat (ArviZ `rhat(method="rank")`) per dimension; needs >= 2 chains."""
+    x = _as_chains(samples)
+    if x.shape[0] < 2:
+        raise ValueError(f"R-hat needs at least 2 chains, got {x.shape[0]}; run more chains")
+    return _arviz("rhat", x, method="rank")
+
+
+_SAMPLING_COLUMNS = [
+    MetricSpec("ess_bulk_mean", "", "higher", "bulk ESS (ArviZ, rank-normalised), mean over latent dimensions"),
+    MetricSpec("ess_bulk_min", "", "higher", "bulk ESS, min over latent dimensions"),
+    MetricSpec("rhat_max", "", "target:1", "rank-normalised split R-hat (ArviZ), max over dimensions; >= 2 chains"),
+    MetricSpec("ess_per_s", "1/s", "higher", "ess_bulk_mean per second of the method's wall time"),
+    MetricSpec("ess_per_grad", "", "higher", "ess_bulk_mean per potential/gradient evaluation"),
+    MetricSpec("accept_rate", "", "info", "mean acceptance probability of the sampler"),
+    MetricSpec("divergences", "", "lower", "number of divergent transitions"),
+]
+
+
+def _wall_time(diagnostics: dict) -> float | None:
+    if diagnostics.get("runtime_s") is not None:
+        return float(diagnostics["runtime_s"])
+    parts = [diagnostics.get(k) for k in ("warmup_s", "sampling_s")]
+    return float(sum(parts)) if all(p is not None for p in parts) else None
+
+
+@metric("sampling", columns=_SAMPLING_COLUMNS)
+def sampling(shape, observation, reconstruction) -> dict[str, float]:
+    """ESS, R-hat and ESS per cost from `artifacts["latent_samples"]` (chains, draws, D).
+
+    Not applicable (ObservationError) for methods without latent samples.
+    """
+    del shape, observation
+    samples = reconstruction.artifacts.get("latent_samples")
+    if samples is None:
+        raise ObservationError("no artifacts['latent_samples']: sampling diagnostics apply to sample-based methods")
+    ess = ess_bulk(samples)
+    diag = reconstruction.diagnostics
+    out = {"ess_bulk_mean": float(np.mean(ess)), "ess_bulk_min": float(np.min(ess))}
+    if np.shape(samples)[0] >= 2:
+        out["rhat_max"] = float(np.max(rhat(samples)))
+    wall = _wall_time(diag)
+    if wall is not None and wall > 0:
+        out["ess_per_s"] = out["ess_bulk_mean"] / wall
+    if diag.get("grad_evals"):
+        out["ess_per_grad"] = out["ess_bulk_mean"] / float(diag["grad_evals"])
+    for key in ("accept_rate", "divergences"):
+        if diag.get(key) is not None:
+            out[key] = float(diag[key])
+    return out
+
+
+_COST_COLUMNS = [
+    MetricSpec("runtime_s", "s", "lower", "wall time of the method's fit (measured by the harness)"),
+    MetricSpec("warmup_s", "s", "lower", "wall time of the sampler's warm-up"),
+    MetricSpec("sampling_s", "s", "lower", "wall time of the sampler after warm-up"),
+    MetricSpec("grad_evals", "", "lower", "potential/gradient evaluations, warm-up included"),
+    MetricSpec("peak_rss_mb", "MB", "lower", "peak resident memory of the cell's process"),
+]
+
+
+@metric("cost", columns=_COST_COLUMNS)
+def cost(shape, observation, reconstruction) -> dict[str, float]:
+    """The cost columns present in `reconstruction.diagnostics` (absent ones stay missing)."""
+    del shape, observation
+    out = {spec.name: float(reconstruction.diagnostics[spec.name]) for spec in _COST_COLUMNS
+           if reconstruction.diagnostics.get(spec.name) is not None}
+    if not out:
+        raise ObservationError("the reconstruction reports no cost diagnostics (runtime_s, grad_evals, ...)")
+    return out
