@@ -1,0 +1,162 @@
+"""Execution: fault injection, resume, determinism, SIGKILL/SIGINT of the runner, Dask == local."""
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from harness_helpers import TOY_SUITE, toy_suite
+
+from shapeuq.core.registry import DATASETS, METHODS, SCENARIOS
+from shapeuq.core.types import Context
+from shapeuq.runners.cli import main
+from shapeuq.runners.execute import run_plan
+from shapeuq.runners.store import Store
+from shapeuq.runners.suite import load_suite
+
+EXPECTED = {
+    "toy-mean": "ok", "toy-mean-sweep[jitter=0.0]": "ok", "toy-mean-sweep[jitter=1.0]": "ok",
+    "toy-truth": "ok", "toy-raise": "failed", "toy-hang": "timeout", "toy-abort": "failed",
+    "toy-nan": "failed", "toy-missing-dep": "skipped", "toy-normals": "skipped",
+}
+
+
+def comparable(rows):
+    """The parts of a row that must not depend on where or when the cell ran."""
+    return {r["key"]: (r["status"], r["metrics"], r["artifacts"], r["diagnostics"].get("radius")) for r in rows}
+
+
+@pytest.fixture(scope="module")
+def fault_run(discovered, tmp_path_factory):
+    """The toy suite (every kind of fault) once on 2 local workers, with a 1.5 s timeout."""
+    root = tmp_path_factory.mktemp("faults")
+    suite = load_suite(str(TOY_SUITE))
+    cells = [c.__class__(**{**c.__dict__, "timeout_s": 1.5}) for c in suite.cells]
+    with Store(root) as store:
+        counts = run_plan(cells, store, suite="toy", jobs=2, quiet=True)
+        rows = store.rows(suite="toy")
+    return root, cells, counts, rows
+
+
+def test_every_fault_gets_its_status(fault_run):
+    _, cells, counts, rows = fault_run
+    assert len(rows) == len(cells) == 20
+    for row in rows:
+        assert row["status"] == EXPECTED[row["method_label"]], (row["method_label"], row["error"])
+    assert counts == {"ok": 8, "failed": 6, "timeout": 2, "skipped": 4}
+    by = {r["method_label"]: r for r in rows}
+    assert "RuntimeError: toy-raise always fails" in by["toy-raise"]["error"] and "Traceback" in by["toy-raise"]["error"]
+    assert "SIGABRT" in by["toy-abort"]["error"]
+    assert "time limit of 1.5 s" in by["toy-hang"]["error"]
+    assert "returned NaN in metric column 'toy_abs'" in by["toy-nan"]["error"]
+    assert "shapeuq_no_such_module_xyz" in by["toy-missing-dep"]["error"]
+    assert "needs oriented normals" in by["toy-normals"]["error"]
+    ok = by["toy-mean"]
+    # metric options (scale 2) apply; the uncovered surface leaves its column missing
+    assert set(ok["metrics"]) == {"toy_abs", "toy_std"} and ok["metrics"]["toy_std"] == 0.5
+    cell = next(c for c in cells if c.key == ok["key"])
+    shape = DATASETS.get("toy").load(cell.shape)
+    obs = SCENARIOS.get("toy-points")(shape, cell.observation_rng(), **cell.scenario_params)
+    rec = METHODS.get("toy-mean")().fit(obs, Context(seed=cell.method_seed()))
+    in_process = 2.0 * np.mean(np.abs(rec.predictive(obs.points, 0).mean))
+    assert ok["metrics"]["toy_abs"] == pytest.approx(in_process, rel=1e-12)
+    assert ok["diagnostics"]["peak_rss_mb"] > 10 and ok["runtime_s"] >= 0
+    assert ok["versions"]["method"] == "1" and "numpy" in ok["versions"]
+
+
+def test_rerun_computes_nothing_and_fresh_is_deterministic(fault_run):
+    root, cells, _, rows = fault_run
+    ok_cells = [c for c in cells if EXPECTED[c.method_label] == "ok"]
+    with Store(root) as store:
+        assert run_plan(ok_cells, store, suite="toy", jobs=2, quiet=True) == \
+            {"ok": 0, "failed": 0, "timeout": 0, "skipped": 0}
+        again = run_plan(ok_cells, store, suite="toy", jobs=1, quiet=True, fresh=True)
+        assert again["ok"] == len(ok_cells)
+        fresh_rows = store.rows(suite="toy")
+    before = {k: v for k, v in comparable(rows).items() if v[0] == "ok"}
+    after = {k: v for k, v in comparable(fresh_rows).items() if v[0] == "ok"}
+    assert before == after
+
+
+def _runner(root, *args):
+    cmd = [sys.executable, "-m", "shapeuq.runners.cli", "run", *args, "--plugin", "shapeuq_testplugin",
+           "--results", str(root), "--quiet"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_rows(root, n, proc, limit=120):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit:
+        assert proc.poll() is None, proc.communicate()
+        try:
+            with sqlite3.connect(root / "results.sqlite", timeout=5) as db:
+                if db.execute("SELECT COUNT(*) FROM cells").fetchone()[0] >= n:
+                    return
+        except sqlite3.OperationalError:
+            pass
+        time.sleep(0.05)
+    raise AssertionError("the runner wrote no rows in time")
+
+
+def _children(pid):
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def test_sigkill_mid_run_then_resume_stores_each_cell_once(discovered, tmp_path, capsys):
+    path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [0.2, 0.21, 0.22] }'], reps=2,
+                     shapes='"all"')
+    n_cells = 3 * 2 * 4
+    root = tmp_path / "res"
+    proc = _runner(root, str(path), "--jobs", "2")
+    _wait_rows(root, 3, proc)
+    workers = _children(proc.pid)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with Store(root) as store:
+        partial = store.statuses()
+    assert 3 <= len(partial) < n_cells and set(partial.values()) == {"ok"}
+    deadline = time.monotonic() + 10  # the workers die with their parent (PR_SET_PDEATHSIG)
+    while any(os.path.exists(f"/proc/{w}") and open(f"/proc/{w}/stat").read().split()[2] != "Z" for w in workers):
+        assert time.monotonic() < deadline, "worker processes outlived the killed runner"
+        time.sleep(0.05)
+    assert main(["run", str(path), "--plugin", "shapeuq_testplugin", "--results", str(root), "--quiet"]) == 0
+    assert f"{len(partial)} already ok, computed {n_cells - len(partial)}" in capsys.readouterr().err
+    with Store(root) as store:
+        rows = store.rows(suite="toyrun")
+        keys = [r[0] for r in store.db.execute("SELECT key FROM cells")]
+    assert len(keys) == len(set(keys)) == n_cells
+    assert {r["status"] for r in rows} == {"ok"}
+    assert {c.key for c in load_suite(str(path)).cells} == set(keys)
+
+
+def test_ctrl_c_stops_cleanly(discovered, tmp_path):
+    path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [0.3, 0.31] }'], reps=3, shapes='"all"')
+    root = tmp_path / "res"
+    proc = _runner(root, str(path), "--jobs", "2")
+    _wait_rows(root, 2, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted: finished cells are in" in err
+    with Store(root) as store:
+        statuses = store.statuses()
+        run = store.runs()[-1]
+    assert 2 <= len(statuses) < 24 and set(statuses.values()) == {"ok"}
+    assert run["outcome"] == "interrupted"
+
+
+def test_dask_two_workers_gives_the_same_rows_as_local(fault_run, tmp_path):
+    _, cells, _, local_rows = fault_run
+    keep = {"toy-mean", "toy-mean-sweep[jitter=1.0]", "toy-truth", "toy-raise", "toy-abort", "toy-hang", "toy-nan"}
+    subset = [c for c in cells if c.method_label in keep]
+    with Store(tmp_path) as store:
+        counts = run_plan(subset, store, suite="toy", executor="dask", jobs=2, quiet=True)
+        dask_rows = store.rows(suite="toy")
+    assert counts == {"ok": 6, "failed": 6, "timeout": 2, "skipped": 0}
+    local = comparable(r for r in local_rows if r["method_label"] in keep)
+    assert comparable(dask_rows) == local

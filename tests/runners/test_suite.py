@@ -1,0 +1,138 @@
+"""Suite validation (errors name file, key and allowed values), expansion, cell keys and seeds."""
+
+import dataclasses
+
+import pytest
+from harness_helpers import TOY_SUITE, toy_suite
+
+from shapeuq.core.registry import METHODS
+from shapeuq.runners.suite import SuiteError, load_suite, suite_names
+
+
+def test_toy_suite_expands_to_grid(discovered):
+    suite = load_suite(str(TOY_SUITE))
+    labels = {c.method_label for c in suite.cells}
+    assert "toy-mean-sweep[jitter=0.0]" in labels and "toy-mean-sweep[jitter=1.0]" in labels
+    assert len(suite.cells) == 10 * 2  # 10 method variants x 2 test shapes x 1 scenario x 1 repetition
+    sweep = [c for c in suite.cells if c.method_label == "toy-mean-sweep[jitter=1.0]"][0]
+    assert sweep.params == {"jitter": 1.0, "sleep_s": 0.0}
+    assert sweep.scenario_params == {"n": 6, "sigma": 0.5}
+    assert sweep.metrics == ("toy-error", "toy-uncovered")
+    assert sweep.modules[-1] == "shapeuq_testplugin"
+
+
+def test_keys_are_stable_and_depend_on_definition(discovered, tmp_path, monkeypatch):
+    a = load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'], reps=2)))
+    b = load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'], reps=2)))
+    assert [c.key for c in a.cells] == [c.key for c in b.cells]
+    assert len({c.key for c in a.cells}) == 4
+    # the timeout is not part of the definition; the method's code version is
+    c = load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'], reps=2, timeout_s=99)))
+    assert [x.key for x in c.cells] == [x.key for x in a.cells]
+    monkeypatch.setattr(METHODS.get("toy-mean"), "version", "2")
+    d = load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'], reps=2)))
+    assert not {x.key for x in d.cells} & {x.key for x in a.cells}
+
+
+def test_observation_seed_shared_across_methods_method_seed_not(discovered, tmp_path):
+    suite = load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-truth"'])))
+    mean, truth = ([c for c in suite.cells if c.method == m and c.shape == "s0"][0] for m in ("toy-mean", "toy-truth"))
+    assert mean.observation_rng().integers(1 << 62) == truth.observation_rng().integers(1 << 62)
+    assert mean.method_seed() != truth.method_seed()
+    assert mean.method_seed() == dataclasses.replace(mean).method_seed()
+    other_rep = dataclasses.replace(mean, repetition=1)
+    assert other_rep.observation_rng().integers(1 << 62) != mean.observation_rng().integers(1 << 62)
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ("seed = 3", "seed = 3\nbogus = 1", "top level: unknown key(s) bogus; allowed: name, description"),
+    ("seed = 3", "seed = -1", "seed: must be an integer >= 0"),
+    ("timeout_s", "timeout = 3\ntimeout_s", "[defaults]: unknown key(s) timeout; allowed: timeout_s"),
+    ('dataset = "toy"', 'dataset = "toys"', "dataset: unknown dataset 'toys'; allowed: "),
+])
+def test_top_level_errors(discovered, tmp_path, old, new, message):
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    path.write_text(path.read_text().replace(old, new, 1))
+    with pytest.raises(SuiteError) as err:
+        load_suite(str(path))
+    assert message in str(err.value) and str(path) in str(err.value)
+
+
+@pytest.mark.parametrize("entry,message", [
+    ('method = "toy-meen"', "unknown method 'toy-meen'; allowed: "),
+    ('method = "toy-mean"\nparams = { jiter = 1 }', "unknown parameter(s) jiter for method 'toy-mean'; allowed: jitter, sleep_s"),
+    ('method = "toy-mean"\nparams = { jitter = "big" }', "parameter 'jitter' of 'toy-mean' must be a number"),
+    ('method = "toy-mean"\nsweep = { jitter = 1 }', "sweep.jitter: must be a non-empty list"),
+    ('method = "toy-mean"\ncolour = "red"', "unknown key(s) colour; allowed: method, label, params, sweep"),
+    ('label = "x"', "needs a 'method' key"),
+])
+def test_method_entry_errors(discovered, tmp_path, entry, message):
+    path = toy_suite(tmp_path, [entry])
+    with pytest.raises(SuiteError) as err:
+        load_suite(str(path))
+    assert message in str(err.value)
+    assert str(path) in str(err.value) and "[experiments.toy].methods[0]" in str(err.value)
+
+
+def test_duplicate_labels_and_empty_experiment(discovered, tmp_path):
+    with pytest.raises(SuiteError, match="method label.* toy-mean used twice"):
+        load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-mean"\nparams = {jitter = 2}'])))
+    with pytest.raises(SuiteError, match="lists no methods"):
+        load_suite(str(toy_suite(tmp_path, [])))
+
+
+@pytest.mark.parametrize("shapes,message", [
+    ('"validation"', "unknown split 'validation'; give one of train, test, all"),
+    ('["s0", "zz"]', "unknown shape id(s) zz in dataset 'toy'; allowed: t0, t1, s0, s1"),
+    ("3", "must be a split"),
+])
+def test_shape_errors(discovered, tmp_path, shapes, message):
+    with pytest.raises(SuiteError) as err:
+        load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'], shapes=shapes)))
+    assert message in str(err.value) and "shapes" in str(err.value)
+
+
+def test_scenario_and_experiment_errors(discovered, tmp_path):
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    text = path.read_text()
+    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "toy-points"\nparams = { m = 3 }'))
+    with pytest.raises(SuiteError, match=r"unknown parameter\(s\) m; allowed: n, sigma"):
+        load_suite(str(path))
+    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "toy-points"\nparams = { n = "six" }'))
+    with pytest.raises(SuiteError, match="params.n: must be a number"):
+        load_suite(str(path))
+    path.write_text(text.replace("[experiments.toy]", "[experiments.toyy]").replace("experiments.toy.", "experiments.toyy."))
+    with pytest.raises(SuiteError, match="unknown experiment 'toyy'; allowed: .*toy"):
+        load_suite(str(path))
+    path.write_text(text.replace("repetitions = 1", "repetitions = 0"))
+    with pytest.raises(SuiteError, match="repetitions: must be an integer >= 1"):
+        load_suite(str(path))
+    path.write_text(text.replace("timeout_s = 4", 'timeout_s = "long"'))
+    with pytest.raises(SuiteError, match="timeout_s: must be a positive number"):
+        load_suite(str(path))
+    path.write_text(text + "[\n")
+    with pytest.raises(SuiteError, match="not valid TOML"):
+        load_suite(str(path))
+
+
+def test_unknown_suite_name_lists_the_known_ones(discovered):
+    with pytest.raises(SuiteError, match="unknown suite 'nope'; choose one of"):
+        load_suite("nope")
+
+
+def test_select_filters_and_rejects_unknown(discovered):
+    suite = load_suite(str(TOY_SUITE))
+    assert {c.method for c in suite.select(methods=["toy-truth"])} == {"toy-truth"}
+    assert {c.method_label for c in suite.select(methods=["toy-mean-sweep[jitter=0.0]"])} == {"toy-mean-sweep[jitter=0.0]"}
+    with pytest.raises(SuiteError, match="--methods nope"):
+        suite.select(methods=["nope"])
+    with pytest.raises(SuiteError, match="--only nope: not in suite 'toy'; its experiments are toy"):
+        suite.select(only=["nope"])
+
+
+@pytest.mark.parametrize("name", ["smoke", "default", "paper"])
+def test_shipped_suites_validate(discovered, name):
+    assert name in suite_names()
+    suite = load_suite(name)
+    assert suite.name == name
+    assert not [c for c in suite.cells if c.method.startswith("toy-")]
