@@ -76,11 +76,42 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
 
-class MeshDistance:
-    """Exact unsigned point-to-mesh distance (open3d RaycastingScene), reusable for many queries.
+def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest point (K, 3) of triangle (a[k], b[k], c[k]) to p[k], in float64 (Ericson 2005, 5.1.5).
 
-    Coordinates are shifted to the mesh's bounding-box centre before the float32 conversion that
-    open3d needs, so the rounding error stays ~1e-6 of the mesh size rather than of the offset.
+    Voronoi regions are tested in Ericson's order (vertex A, B, edge AB, vertex C, edges AC, BC,
+    interior); later assignments below have higher priority, so they run in reverse order.
+    """
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+
+    def dot(x, y):
+        return np.einsum("ij,ij->i", x, y)
+
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        out = a + ab * (vb / denom)[:, None] + ac * (vc / denom)[:, None]
+        regions = [
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+             lambda: b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda: a + ac * (d2 / (d2 - d6))[:, None]),
+            ((d6 >= 0) & (d5 <= d6), lambda: c),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda: a + ab * (d1 / (d1 - d3))[:, None]),
+            ((d3 >= 0) & (d4 <= d3), lambda: b),
+            ((d1 <= 0) & (d2 <= 0), lambda: a),
+        ]
+        for mask, candidate in regions:
+            out = np.where(mask[:, None], candidate(), out)
+    return out
+
+
+class MeshDistance:
+    """Exact unsigned point-to-mesh distance, reusable for many queries.
+
+    open3d's RaycastingScene (float32) finds the closest triangle; the distance to that triangle is
+    then recomputed in float64, so the result is exact to double precision instead of float32's
+    ~1e-3 mm on large triangles. Coordinates are shifted to the bounding-box centre first.
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
@@ -89,13 +120,21 @@ class MeshDistance:
         v, f = check_mesh(vertices, faces, "mesh")
         self._o3d = o3d
         self._centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+        self._v, self._f = v - self._centre, f
         self._scene = o3d.t.geometry.RaycastingScene()
-        self._scene.add_triangles(o3d.core.Tensor((v - self._centre).astype(np.float32)),
+        self._scene.add_triangles(o3d.core.Tensor(self._v.astype(np.float32)),
                                   o3d.core.Tensor(f.astype(np.uint32)))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        pts = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - self._centre).astype(np.float32)
-        return self._scene.compute_distance(self._o3d.core.Tensor(pts)).numpy().astype(np.float64)
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3) - self._centre
+        found = self._scene.compute_closest_points(self._o3d.core.Tensor(pts.astype(np.float32)))
+        tri = self._f[found["primitive_ids"].numpy().astype(np.int64)]
+        closest = closest_point_on_triangles(pts, self._v[tri[:, 0]], self._v[tri[:, 1]], self._v[tri[:, 2]])
+        dist = np.linalg.norm(pts - closest, axis=1)
+        bad = ~np.isfinite(dist)  # degenerate (zero-area) closest triangle: keep open3d's answer
+        if np.any(bad):
+            dist[bad] = np.linalg.norm(pts[bad] - found["points"].numpy()[bad], axis=1)
+        return dist
 
 
 def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

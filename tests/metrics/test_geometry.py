@@ -10,6 +10,7 @@ from shapeuq.core.types import ObservationError
 from shapeuq.metrics.geometry import (
     EmptyMeshError,
     chamfer,
+    closest_point_on_triangles,
     geometry,
     hausdorff,
     hd95,
@@ -47,7 +48,23 @@ def test_point_mesh_distance_matches_gpytoolbox_brute_force(make_sphere):
     pts = v.mean(axis=0) + rng.normal(scale=8.0, size=(500, 3))
     ours = point_mesh_distance(pts, v, f)
     ref = np.sqrt(gpytoolbox.squared_distance(pts, v, F=f, use_cpp=True)[0])
-    assert np.allclose(ours, ref, atol=1e-4)
+    assert np.allclose(ours, ref, atol=1e-9)  # float64-exact, not float32
+
+
+def test_closest_point_on_a_triangle_in_every_voronoi_region():
+    rng = np.random.default_rng(4)
+    tri = np.array([[0.0, 0.0, 0.0], [4.0, 0.5, 0.0], [1.0, 3.0, 1.0]])
+    p = rng.uniform(-4, 8, size=(4000, 3))  # points in all 7 regions (vertices, edges, interior)
+    a, b, c = (np.repeat(tri[i][None], len(p), axis=0) for i in range(3))
+    q = closest_point_on_triangles(p, a, b, c)
+    ref = np.sqrt(gpytoolbox.squared_distance(p, tri, F=np.array([[0, 1, 2]]), use_cpp=True)[0])
+    assert np.allclose(np.linalg.norm(p - q, axis=1), ref, atol=1e-9)
+
+
+def test_self_distance_of_a_mesh_with_large_triangles_is_zero(make_sphere):
+    v, f = make_sphere(60.0, 1, centre=(30.0, -50.0, 10.0))  # ~150 mm^2 triangles far from the origin
+    pts = sample_surface(v, f, 2000, np.random.default_rng(0))
+    assert point_mesh_distance(pts, v, f).max() < 1e-9
 
 
 def test_chamfer_and_hausdorff_match_brute_force_on_small_meshes(make_sphere):
@@ -61,9 +78,9 @@ def test_chamfer_and_hausdorff_match_brute_force_on_small_meshes(make_sphere):
     pb = sample_surface(vb, fb, 3000, srng)
     dab = np.sqrt(gpytoolbox.squared_distance(pa, vb, F=fb, use_cpp=True)[0])
     dba = np.sqrt(gpytoolbox.squared_distance(pb, va, F=fa, use_cpp=True)[0])
-    assert d.cd == pytest.approx(0.5 * (dab.mean() + dba.mean()), abs=1e-4)
-    assert d.hd == pytest.approx(max(dab.max(), dba.max()), abs=1e-4)
-    assert d.hd95 == pytest.approx(max(np.percentile(dab, 95), np.percentile(dba, 95)), abs=1e-4)
+    assert d.cd == pytest.approx(0.5 * (dab.mean() + dba.mean()), abs=1e-9)
+    assert d.hd == pytest.approx(max(dab.max(), dba.max()), abs=1e-9)
+    assert d.hd95 == pytest.approx(max(np.percentile(dab, 95), np.percentile(dba, 95)), abs=1e-9)
 
 
 def test_concentric_spheres_give_the_radius_gap(make_sphere):
