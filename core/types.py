@@ -152,8 +152,7 @@ class Predictive:
             return np.quantile(self.samples, q_arr, axis=0)
         from scipy.stats import norm
 
-        z = norm.ppf(q_arr)
-        z = np.where(np.isfinite(z), z, np.sign(z) * np.inf)
+        z = norm.ppf(q_arr)  # -inf at q=0, +inf at q=1; a zero std keeps the mean there
         if q_arr.ndim == 0:
             with np.errstate(invalid="ignore"):
                 out = self._mean + np.where(self._std > 0, z * self._std, 0.0)
