@@ -1,0 +1,276 @@
+"""The regular grid shared by the grid baselines (SPSR, BSSD).
+
+Fields live on the nodes of a uniform grid, stored as (nx, ny, nz) arrays with axis 0 along x
+(numpy C order: z fastest when flattened; gpytoolbox flattens with x fastest, i.e. order="F").
+This module holds what both baselines need: fitting a grid to points with a margin, trilinear
+interpolation (values and gradients, as sparse matrices), the Neumann grid Laplacian
+`L = G^T G` of forward differences and its exact solver by the orthonormal DCT-II, marching
+cubes of the mean, and `GridReconstruction`, the Reconstruction of per-surface mean/std fields.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+import scipy.sparse as sp
+
+from shapeuq.core.types import SURFACES, Predictive, Reconstruction
+
+UNITS = ("implicit", "distance")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A uniform grid: `shape` nodes per axis, spacing `h` (mm), first node at `corner` (mm)."""
+
+    corner: tuple[float, float, float]
+    h: float
+    shape: tuple[int, int, int]
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.asarray(self.corner) + self.h * (np.asarray(self.shape) - 1)
+
+    def axis(self, e: int, staggered: bool = False) -> np.ndarray:
+        """Node coordinates along axis e (mm); cell midpoints when `staggered`."""
+        n = self.shape[e] - (1 if staggered else 0)
+        return self.corner[e] + self.h * (np.arange(n) + (0.5 if staggered else 0.0))
+
+    def nodes(self) -> np.ndarray:
+        """All node coordinates (N, 3) in C order (matching `field.reshape(-1)`)."""
+        axes = np.meshgrid(*(self.axis(e) for e in range(3)), indexing="ij")
+        return np.stack([a.reshape(-1) for a in axes], axis=1)
+
+
+def fit_grid(points: np.ndarray, n: int, margin: float) -> Grid:
+    """A cubic grid of n^3 nodes around `points`, padded by `margin` x the largest extent per side.
+
+    The same spacing on all axes keeps the Laplacian isotropic; the box is centred on the points.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        raise ValueError("cannot fit a grid to zero points")
+    if n < 4:
+        raise ValueError(f"grid size must be at least 4 nodes per axis, got {n}")
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    extent = float(np.max(hi - lo))
+    if extent <= 0:
+        raise ValueError("the points of a surface span no volume; cannot fit a grid to them")
+    side = extent * (1.0 + 2.0 * margin)
+    h = side / (n - 1)
+    corner = 0.5 * (lo + hi) - 0.5 * side
+    return Grid(corner=tuple(float(c) for c in corner), h=float(h), shape=(n, n, n))
+
+
+def _cells(grid: Grid, points: np.ndarray, staggered_axis: int | None = None):
+    """Cell index (K, 3) and local coordinates in [0, 1] (K, 3); points are clamped into the box."""
+    shape = np.asarray(grid.shape)
+    corner = np.asarray(grid.corner, dtype=np.float64).copy()
+    if staggered_axis is not None:
+        shape = shape.copy()
+        shape[staggered_axis] -= 1
+        corner[staggered_axis] += 0.5 * grid.h
+    u = (points - corner) / grid.h
+    u = np.clip(u, 0.0, shape - 1.0)
+    idx = np.minimum(np.floor(u).astype(np.int64), shape - 2)
+    return idx, u - idx, tuple(int(s) for s in shape)
+
+
+def trilinear_matrix(grid: Grid, points: np.ndarray, derivative: int | None = None) -> sp.csr_matrix:
+    """Sparse (K, N) matrix of trilinear weights at `points` (clamped into the grid).
+
+    With `derivative=e` the rows give d/dx_e of the trilinear interpolant instead (per mm).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    idx, t, shape = _cells(grid, pts)
+    rows, cols, vals = [], [], []
+    k = np.arange(len(pts))
+    for corner in np.ndindex(2, 2, 2):
+        w = np.ones(len(pts))
+        for e, c in enumerate(corner):
+            if derivative == e:
+                w = w * ((1.0 if c else -1.0) / grid.h)
+            else:
+                w = w * (t[:, e] if c else 1.0 - t[:, e])
+        flat = np.ravel_multi_index(tuple(idx[:, e] + corner[e] for e in range(3)), shape)
+        rows.append(k)
+        cols.append(flat)
+        vals.append(w)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(len(pts), grid.size))
+
+
+def interpolate(grid: Grid, field: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Trilinear interpolation of a node field (nx, ny, nz) at points (K, 3) mm."""
+    return trilinear_matrix(grid, points) @ np.asarray(field, dtype=np.float64).reshape(-1)
+
+
+def interpolate_gradient(grid: Grid, field: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Gradient (K, 3) of the trilinear interpolant of a node field at points (per mm)."""
+    f = np.asarray(field, dtype=np.float64).reshape(-1)
+    return np.stack([trilinear_matrix(grid, points, derivative=e) @ f for e in range(3)], axis=1)
+
+
+def difference_matrix(n: int, h: float) -> np.ndarray:
+    """Dense (n-1, n) forward-difference matrix along one axis (per mm)."""
+    d = np.zeros((n - 1, n))
+    i = np.arange(n - 1)
+    d[i, i] = -1.0 / h
+    d[i, i + 1] = 1.0 / h
+    return d
+
+
+def neumann_eigenvalues(grid: Grid) -> np.ndarray:
+    """Eigenvalues (nx, ny, nz) of L = G^T G (forward differences) in the DCT-II basis."""
+    lam = [4.0 / grid.h ** 2 * np.sin(np.pi * np.arange(n) / (2 * n)) ** 2 for n in grid.shape]
+    return lam[0][:, None, None] + lam[1][None, :, None] + lam[2][None, None, :]
+
+
+def dct3(x: np.ndarray, inverse: bool = False, workers: int = 1) -> np.ndarray:
+    """Orthonormal DCT-II (V^T x) or its inverse (V x) over the last three axes."""
+    fn = scipy.fft.idctn if inverse else scipy.fft.dctn
+    return fn(x, type=2, norm="ortho", axes=(-3, -2, -1), workers=workers)
+
+
+def dct_solve(rhs: np.ndarray, eigenvalues: np.ndarray, workers: int = 1) -> np.ndarray:
+    """Solve M x = rhs for the DCT-diagonal operator M = V diag(eigenvalues) V^T (batched on axis 0)."""
+    return dct3(dct3(rhs, workers=workers) / eigenvalues, inverse=True, workers=workers)
+
+
+def forward_difference(f: np.ndarray, axis: int, h: float) -> np.ndarray:
+    """G_axis f on the staggered grid (axis shorter by one)."""
+    return np.diff(f, axis=axis) / h
+
+
+def forward_difference_adjoint(v: np.ndarray, axis: int, h: float) -> np.ndarray:
+    """G_axis^T v: the adjoint of `forward_difference` (minus a divergence), back on the nodes."""
+    pad = [(0, 0)] * v.ndim
+    pad[axis] = (1, 1)
+    return -np.diff(np.pad(v, pad), axis=axis) / h
+
+
+def marching_cubes(grid: Grid, field: np.ndarray, resolution: int | None = None,
+                   level: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Zero level set of a node field as (vertices (V, 3) mm, faces (F, 3)).
+
+    With `resolution` the field is first resampled trilinearly (the predictive's interpolant) to
+    that many nodes per axis. A field with no sign change gives an empty mesh.
+    """
+    from skimage import measure
+
+    f = np.asarray(field, dtype=np.float64).reshape(grid.shape)
+    h = np.full(3, grid.h)
+    if resolution is not None and resolution != grid.shape[0]:
+        if resolution < 2:
+            raise ValueError(f"mesh resolution must be at least 2, got {resolution}")
+        axes = [np.linspace(grid.corner[e], grid.upper[e], resolution) for e in range(3)]
+        mesh = np.stack([a.reshape(-1) for a in np.meshgrid(*axes, indexing="ij")], axis=1)
+        f = interpolate(grid, f, mesh).reshape((resolution,) * 3)
+        h = (grid.upper - np.asarray(grid.corner)) / (resolution - 1)
+    if not (f.min() < level < f.max()):
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    verts, faces, _, _ = measure.marching_cubes(f, level=level, spacing=tuple(h))
+    return verts + np.asarray(grid.corner), faces.astype(np.int64)
+
+
+@dataclass
+class SurfaceField:
+    """One reconstructed surface: its grid, mean and std node fields (raw implicit units)."""
+
+    grid: Grid
+    mean: np.ndarray
+    std: np.ndarray
+
+
+class GridReconstruction(Reconstruction):
+    """Per-surface Gaussian fields on grids; the predictive interpolates mean and std trilinearly.
+
+    `units="implicit"` returns the raw implicit and its std (what the baselines' papers score);
+    `units="distance"` divides both by |grad mean| at the query point, so that they read as mm
+    (neither implicit is a distance). `in_units(u)` gives the same fields in the other units.
+    Surfaces without a field are not covered.
+    """
+
+    def __init__(self, fields: dict[int, SurfaceField], units: str = "implicit",
+                 diagnostics: dict | None = None, artifacts: dict | None = None):
+        if units not in UNITS:
+            raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+        super().__init__(covers=tuple(fields), diagnostics=diagnostics, artifacts=artifacts)
+        self.fields = fields
+        self.units = units
+
+    def in_units(self, units: str) -> GridReconstruction:
+        """The same reconstruction with its predictive in other units (fields are shared)."""
+        return GridReconstruction(self.fields, units, self.diagnostics, self.artifacts)
+
+    def _predictive(self, points: np.ndarray, surface: int) -> Predictive:
+        fld = self.fields[surface]
+        mean = interpolate(fld.grid, fld.mean, points)
+        std = np.maximum(interpolate(fld.grid, fld.std, points), 0.0)
+        if self.units == "distance":
+            g = np.linalg.norm(interpolate_gradient(fld.grid, fld.mean, points), axis=1)
+            g = np.maximum(g, 1e-12)
+            mean, std = mean / g, std / g
+        return Predictive(mean=mean, std=std)
+
+    def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
+        fld = self.fields[surface]
+        return marching_cubes(fld.grid, fld.mean, resolution)
+
+    def __repr__(self) -> str:
+        names = ", ".join(SURFACES[s] for s in self.covers)
+        return f"GridReconstruction(covers=[{names}], units={self.units!r})"
+
+
+MIN_POINTS = 4
+
+
+def check_grid_params(grid: int, margin: float, units: str) -> None:
+    """Shared validation of the grid baselines' parameters (clear messages for suite files)."""
+    if grid < 8:
+        raise ValueError(f"grid must be at least 8 nodes per axis, got {grid}")
+    if not margin > 0:
+        raise ValueError(f"margin must be > 0 (a fraction of the point cloud's extent), got {margin}")
+    if units not in UNITS:
+        raise ValueError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
+
+
+def reconstruct_surfaces(observation, solve, *, units: str) -> GridReconstruction:
+    """Run `solve(points, unit_normals) -> (grid, mean, std)` on each observed surface separately.
+
+    Surfaces with fewer than MIN_POINTS points are not covered (listed in `diagnostics`).
+    Diagnostics: per-surface fit time and mean |grad mean| at the input points, and their means.
+    """
+    fields: dict[int, SurfaceField] = {}
+    diag: dict[str, float | str] = {}
+    skipped = []
+    for s in observation.surfaces_present:
+        mask = observation.on(s)
+        if mask.sum() < MIN_POINTS:
+            skipped.append(SURFACES[s])
+            continue
+        pts = observation.points[mask]
+        nrm = observation.normals[mask]
+        norm = np.linalg.norm(nrm, axis=1, keepdims=True)
+        if np.any(norm <= 0) or not np.all(np.isfinite(nrm)):
+            raise ValueError(f"surface {SURFACES[s]}: some normals are zero or not finite; "
+                             "every point needs an oriented normal")
+        t0 = time.perf_counter()
+        grid, mean, std = solve(pts, nrm / norm)
+        fields[s] = SurfaceField(grid=grid, mean=mean, std=std)
+        name = SURFACES[s]
+        diag[f"fit_s_{name}"] = time.perf_counter() - t0
+        diag[f"grad_norm_{name}"] = float(np.mean(np.linalg.norm(interpolate_gradient(grid, mean, pts), axis=1)))
+        diag[f"grid_h_mm_{name}"] = grid.h
+    if fields:
+        diag["grad_norm_mean"] = float(np.mean([diag[f"grad_norm_{SURFACES[s]}"] for s in fields]))
+    if skipped:
+        diag["not_covered_few_points"] = ",".join(skipped)
+    return GridReconstruction(fields, units=units, diagnostics=diag)
