@@ -133,6 +133,11 @@ def neumann_eigenvalues(grid: Grid) -> np.ndarray:
     return lam[0][:, None, None] + lam[1][None, :, None] + lam[2][None, None, :]
 
 
+def dct_matrix(n: int) -> np.ndarray:
+    """Orthonormal DCT-II basis V (n, n): columns are the 1D Neumann Laplacian's eigenvectors."""
+    return scipy.fft.idct(np.eye(n), type=2, norm="ortho", axis=0)
+
+
 def dct3(x: np.ndarray, inverse: bool = False, workers: int = 1) -> np.ndarray:
     """Orthonormal DCT-II (V^T x) or its inverse (V x) over the last three axes."""
     fn = scipy.fft.idctn if inverse else scipy.fft.dctn

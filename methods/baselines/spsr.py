@@ -35,7 +35,7 @@ from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Method, Observation
 
 from .grid import (
-    Grid, GridReconstruction, check_grid_params, dct_solve, difference_matrix, fit_grid,
+    Grid, GridReconstruction, check_grid_params, dct_matrix, dct_solve, difference_matrix, fit_grid,
     forward_difference_adjoint, neumann_eigenvalues, reconstruct_surfaces, trilinear_matrix,
 )
 
@@ -174,17 +174,12 @@ def exponential_sum(x_min: float, x_max: float, step: float = 0.5, tol: float = 
     return t, step * t
 
 
-def _dct_matrix(n: int) -> np.ndarray:
-    """Orthonormal DCT-II basis V (n, n): columns are the Neumann Laplacian's eigenvectors."""
-    return scipy.fft.idct(np.eye(n), type=2, norm="ortho", axis=0)
-
-
 def _variance_scalable(grid: Grid, k2, dinv: np.ndarray, sigma: float, lam: np.ndarray,
                        workers: int, batch: int) -> np.ndarray:
     """diag(A^-1 G^T Sigma_v G A^-1) without forming any N x N matrix (see the module docstring)."""
     h, scale = grid.h, 1.5 * grid.h
     n = grid.shape
-    vb = [_dct_matrix(m) for m in n]
+    vb = [dct_matrix(m) for m in n]
     mu = [4.0 / h ** 2 * np.sin(np.pi * np.arange(m) / (2 * m)) ** 2 for m in n]
     x_min = min(m[1] for m in mu) + EPS
     x_max = sum(m.max() for m in mu) + EPS
