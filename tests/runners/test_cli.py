@@ -1,0 +1,80 @@
+"""CLI: --help everywhere, status/export/publish, and the README's method example end to end."""
+
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from harness_helpers import toy_suite
+
+from shapeuq.runners.cli import main
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def readme_method_code() -> str:
+    text = README.read_text()
+    section = text.split("## Adding a method", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+@pytest.mark.parametrize("command", ["list", "run", "status", "export", "publish"])
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0 and "usage: shapeuq" in capsys.readouterr().out
+
+
+def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, capsys):
+    code = readme_method_code()
+    assert len(code.strip().splitlines()) <= 45
+    (tmp_path / "readme_sphere_plugin.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    suite = toy_suite(tmp_path, ['method = "sphere-fit"', 'method = "sphere-fit"\nlabel = "sphere-fit-x2"\n'
+                                 'params = { inflate = 2.0 }', 'method = "toy-truth"', 'method = "toy-raise"'])
+    results, board = tmp_path / "results", tmp_path / "board"
+    args = ["--plugin", "readme_sphere_plugin", "--plugin", "shapeuq_testplugin", "--results", str(results)]
+    assert main(["run", str(suite), "--jobs", "2", "--quiet", *args]) == 0
+    assert main(["publish", "--results", str(results), "--out", str(board)]) == 0
+    table = (board / "toy.md").read_text()
+    assert "suite: toyrun" in table and "git revision:" in table and "cores:" in table and "versions:" in table
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in table.splitlines() if line.startswith("| ") and "---" not in line}
+    assert rows["method"][:2] == ["cells ok", "toy_abs [mm] ↓"]
+    assert rows["sphere-fit"][0] == "2/2" and rows["sphere-fit"][1] != "—"
+    assert rows["toy-truth (reference)"][0] == "2/2"
+    assert rows["toy-raise"] == ["0/2", "—", "—", "—"]
+    # the predictive std of the inflated variant is twice the plain one, in the CSV too
+    csv = pd.read_csv(board / "toy.csv").set_index("label")
+    assert csv.loc["sphere-fit-x2", "toy_std"] == pytest.approx(2 * csv.loc["sphere-fit", "toy_std"])
+    assert csv.loc["toy-truth", "reference"] == 1 and csv.loc["sphere-fit", "reference"] == 0
+
+    capsys.readouterr()
+    assert main(["status", "--results", str(results)]) == 0
+    status = capsys.readouterr().out.splitlines()
+    assert status[0].split() == ["suite", "experiment", "ok", "failed", "timeout", "skipped", "missing"]
+    assert status[1].split() == ["toyrun", "toy", "6", "2", "0", "0"]
+
+    for fmt in ("csv", "parquet"):
+        out = tmp_path / f"cells.{fmt}"
+        assert main(["export", "--results", str(results), "--format", fmt, "--out", str(out)]) == 0
+        frame = pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
+        assert list(frame.columns) == ["experiment", "method", "shape", "scenario", "repetition", "status",
+                                       "runtime_s", "toy_abs", "toy_std"]
+        assert len(frame) == 8 and set(frame["status"]) == {"ok", "failed"}
+
+
+def test_run_errors_are_one_clear_line(discovered, tmp_path, capsys):
+    suite = toy_suite(tmp_path, ['method = "toy-mean"'])
+    assert main(["run", str(suite), "--plugin", "shapeuq_testplugin", "--methods", "nope",
+                 "--results", str(tmp_path)]) == 2
+    assert "--methods nope: not in the selected cells" in capsys.readouterr().err
+    assert main(["publish", "--results", str(tmp_path / "empty")]) == 2
+    assert "no results store at" in capsys.readouterr().err
+
+
+def test_list_suites_and_kinds(discovered, capsys):
+    assert main(["list", "suites"]) == 0
+    assert "smoke" in capsys.readouterr().out
+    assert main(["list", "experiments", "--plugin", "shapeuq_testplugin"]) == 0
+    assert "reconstruction" in capsys.readouterr().out
