@@ -122,12 +122,12 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
         cls = core.METHODS.get(cell.method)
         method = cls(cls.make_params(cell.params))
-        context = Context(
-            seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
-            atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
-            truth=shape if "truth" in cls.needs else None,
-        )
         try:
+            context = Context(
+                seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
+                atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
+                truth=shape if "truth" in cls.needs else None,
+            )
             method.check(observation, context)
         except (ObservationError, MethodUnavailable) as exc:
             result.update(status="skipped", error=f"{type(exc).__name__}: {exc}")

@@ -15,6 +15,10 @@ from shapeuq.core.registry import RegistryError
 
 DEFAULT_RESULTS = "results"
 LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "suites")
+# Commands that live with their layer: name -> (module, help); `shapeuq NAME ARGS` calls module.main(ARGS).
+EXTERNAL_COMMANDS = {
+    "train-atlas": ("shapeuq.methods.deepsdf.train", "train the DeepSDF shape atlas (see --help)"),
+}
 
 
 def _log(msg: str) -> None:
@@ -180,10 +184,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", help="suite to publish (default: the last one run)")
     p.add_argument("--out", default="leaderboard", metavar="DIR", help="output folder (default: leaderboard/)")
     p.set_defaults(func=cmd_publish)
+
+    for name, (module, help_) in EXTERNAL_COMMANDS.items():
+        sub.add_parser(name, help=help_, add_help=False)
     return parser
 
 
+def run_external(name: str, argv: list[str]) -> int:
+    """Hand `shapeuq NAME ARGS` to the layer that owns the command."""
+    import importlib
+
+    module = EXTERNAL_COMMANDS[name][0]
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        _log(f"shapeuq {name}: unavailable here: {module} could not be imported ({exc})")
+        return 2
+    return int(mod.main(argv) or 0)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in EXTERNAL_COMMANDS:
+        return run_external(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

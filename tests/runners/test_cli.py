@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from harness_helpers import toy_suite
 
-from shapeuq.runners.cli import main
+from shapeuq.runners.cli import EXTERNAL_COMMANDS, main
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -78,3 +78,14 @@ def test_list_suites_and_kinds(discovered, capsys):
     assert "smoke" in capsys.readouterr().out
     assert main(["list", "experiments", "--plugin", "shapeuq_testplugin"]) == 0
     assert "reconstruction" in capsys.readouterr().out
+
+
+def test_external_commands_are_handed_their_arguments(tmp_path, monkeypatch, capsys):
+    (tmp_path / "regtest_cmd.py").write_text("def main(argv):\n    print('got', argv)\n    return 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(EXTERNAL_COMMANDS, "regtest-cmd", ("regtest_cmd", "a test command"))
+    monkeypatch.setitem(EXTERNAL_COMMANDS, "regtest-gone", ("regtest_cmd_missing", "not installed"))
+    assert main(["regtest-cmd", "--profile", "tiny"]) == 3
+    assert "got ['--profile', 'tiny']" in capsys.readouterr().out
+    assert main(["regtest-gone"]) == 2
+    assert "unavailable here: regtest_cmd_missing could not be imported" in capsys.readouterr().err
