@@ -1,7 +1,7 @@
 """Metrics: pure functions of Shape, Observation and Reconstruction (never of a method).
 
-Importing this package registers the metric functions `geometry`, `calibration`, `sampling`
-and `cost`; the math behind them is importable from the submodules. Definitions: docs/metrics.md.
+`geometry` (Chamfer, Hausdorff, HD95, |SDF| at nodes), `calibration` (AC, ECE, CRPS, sharpness)
+and `sampling` (bulk ESS, R-hat, ESS per cost; plus `cost`) each register their metric function
+when imported (the harness's discovery imports them); the math is importable from the same
+modules. Definitions: docs/metrics.md.
 """
-
-from shapeuq.metrics import calibration, geometry, sampling  # noqa: F401  (registers the metrics)
