@@ -81,13 +81,12 @@ def test_end_to_end_through_the_harness(tmp_path, monkeypatch):
     assert main(["run", str(suite), "--jobs", "1", "--quiet", *common]) == 0
     assert main(["publish", *common, "--out", str(board)]) == 0
     with open(board / "metrics-e2e.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    by_method = {r.get("method") or r.get("label"): r for r in rows}
+        rows = {r["method"]: r for r in csv.DictReader(fh)}
+    assert rows["oracle"]["reference"] == "1" and rows["overconfident"]["reference"] == "1"
+    assert float(rows["oracle"]["ece"]) < 0.02
+    assert float(rows["overconfident"]["ece"]) > 0.25
+    assert float(rows["oracle"]["cd_mm"]) < 1e-6  # the references' mesh is the ground truth
     markdown = (board / "metrics-e2e.md").read_text()
-    assert "oracle" in markdown and "overconfident" in markdown and "reference" in markdown
-    assert "ece ↓" in markdown and "cd_mm [mm] ↓" in markdown and "crps_mm [mm] ↓" in markdown
-    ece_col = next(k for k in rows[0] if k.split(" ")[0] == "ece")
-    oracle = next(v for k, v in by_method.items() if k and k.startswith("oracle"))
-    over = next(v for k, v in by_method.items() if k and k.startswith("overconfident"))
-    assert float(oracle[ece_col]) < 0.02
-    assert float(over[ece_col]) > 0.25
+    assert "oracle (reference)" in markdown and "overconfident (reference)" in markdown
+    assert "| ece ↓ |" in markdown and "cd_mm [mm] ↓" in markdown and "crps_mm [mm] ↓" in markdown
+    assert "ac_q50 →0.5" in markdown
