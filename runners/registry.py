@@ -145,8 +145,8 @@ def listing(kind: str) -> list[tuple[str, str, str]]:
     rows = []
     for name in reg.names():
         obj = reg.get(name)
-        doc = (getattr(obj, "description", "") or (obj.__doc__ or "").strip().splitlines() or [""])
-        detail = doc if isinstance(doc, str) else doc[0]
+        text = getattr(obj, "description", "") or obj.__doc__ or ""
+        detail = text.strip().splitlines()[0] if text.strip() else ""
         status = "ok"
         if kind == "methods":
             why = method_unavailable(name)

@@ -131,7 +131,7 @@ class Suite:
 
     @property
     def experiments(self) -> list[str]:
-        return sorted({c.experiment for c in self.cells}, key=[c.experiment for c in self.cells].index)
+        return list(dict.fromkeys(c.experiment for c in self.cells))
 
     def select(self, only: list[str] | None = None, methods: list[str] | None = None) -> list[Cell]:
         """The cells of the given experiments and methods (names or labels); unknown ones are errors."""

@@ -1,5 +1,6 @@
 """Execution: fault injection, resume, determinism, SIGKILL/SIGINT of the runner, Dask == local."""
 
+import dataclasses
 import os
 import signal
 import sqlite3
@@ -35,7 +36,7 @@ def fault_run(discovered, tmp_path_factory):
     """The toy suite (every kind of fault) once on 2 local workers, with a 1.5 s timeout."""
     root = tmp_path_factory.mktemp("faults")
     suite = load_suite(str(TOY_SUITE))
-    cells = [c.__class__(**{**c.__dict__, "timeout_s": 1.5}) for c in suite.cells]
+    cells = [dataclasses.replace(c, timeout_s=1.5) for c in suite.cells]
     with Store(root) as store:
         counts = run_plan(cells, store, suite="toy", jobs=2, quiet=True)
         rows = store.rows(suite="toy")
