@@ -1,8 +1,8 @@
 """Experiments: which metric functions (with which options) score the cells of a suite table.
 
 An experiment is a name, a description and the metric functions it runs. `metrics=()` means
-every registered metric function (resolved when a suite is planned, so metric modules
-imported later still count). The experiments issue registers the paper's experiments here.
+every built-in metric function (those of `shapeuq.*` modules; resolved when a suite is planned),
+so that a plugin's metrics join only the experiments that name them. The experiments issue registers the paper's experiments here.
 """
 
 from __future__ import annotations
@@ -24,8 +24,9 @@ class Experiment:
     metric_options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def metric_names(self) -> tuple[str, ...]:
-        """The metric functions to run: the listed ones, or all registered ones if none are listed."""
-        names = self.metrics or tuple(METRIC_FUNCTIONS.names())
+        """The metric functions to run: the listed ones, or all built-in ones if none are listed."""
+        names = self.metrics or tuple(n for n in METRIC_FUNCTIONS.names()
+                                      if getattr(METRIC_FUNCTIONS.get(n), "__module__", "").startswith("shapeuq."))
         for name in names:
             METRIC_FUNCTIONS.get(name)  # unknown names raise a RegistryError listing the known ones
         unknown = sorted(set(self.metric_options) - set(names))

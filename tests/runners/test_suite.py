@@ -136,3 +136,12 @@ def test_shipped_suites_validate(discovered, name):
     suite = load_suite(name)
     assert suite.name == name
     assert not [c for c in suite.cells if c.method.startswith("toy-")]
+
+
+def test_reconstruction_runs_every_builtin_metric_but_no_plugin_metric(discovered):
+    from shapeuq.core.registry import EXPERIMENTS, METRIC_FUNCTIONS
+
+    names = EXPERIMENTS.get("reconstruction").metric_names()
+    assert "toy-error" not in names and "toy-error" in METRIC_FUNCTIONS
+    assert set(names) == {n for n in METRIC_FUNCTIONS.names()
+                          if METRIC_FUNCTIONS.get(n).__module__.startswith("shapeuq.metrics")}
