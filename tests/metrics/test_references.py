@@ -63,7 +63,6 @@ def test_same_seed_same_numbers_and_mesh_is_ground_truth(shape20):
 
 
 def test_end_to_end_through_the_harness(tmp_path, monkeypatch):
-    pytest.importorskip("shapeuq.datasets.cohort")
     from shapeuq.runners.cli import main
 
     monkeypatch.syspath_prepend(PLUGINS)
