@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import os
+import sys
 import traceback
 from dataclasses import dataclass, field
 
@@ -108,6 +110,8 @@ def discover(plugins: tuple[str, ...] | list[str] = (), *, builtins: bool = True
         for kind, names in _snapshot().items():
             for name in names - before[kind]:
                 _STATE.origins.setdefault((kind, name), ep.module)
+    if plugins and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # `--plugin my_methods` finds my_methods.py in the working directory
     for mod in plugins:
         try:
             import_module(mod, strict=True)
