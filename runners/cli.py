@@ -8,6 +8,7 @@ are loaded automatically. Logs go to stderr, results to the store and to files.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -65,6 +66,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not cells:
         _log(f"suite {suite.name!r} has no cells to run")
         return 0
+    signal.signal(signal.SIGTERM, _interrupt)  # e.g. SLURM at the end of a job: stop like Ctrl-C
     with Store(args.results) as store:
         try:
             counts = run_plan(cells, store, suite=suite.name, executor=args.executor, jobs=args.jobs,
@@ -77,6 +79,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     _log(f"{suite.name}: {len(cells)} cells, {len(cells) - computed} already ok, computed {computed}"
          + (f" ({summary})" if summary else "") + f"; results in {Path(args.results) / 'results.sqlite'}")
     return 0
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _split(val: str | None) -> list[str] | None:

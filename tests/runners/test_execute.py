@@ -135,12 +135,13 @@ def test_sigkill_mid_run_then_resume_stores_each_cell_once(discovered, tmp_path,
     assert {c.key for c in load_suite(str(path)).cells} == set(keys)
 
 
-def test_ctrl_c_stops_cleanly(discovered, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_and_sigterm_stop_cleanly(discovered, tmp_path, sig):
     path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [0.3, 0.31] }'], reps=3, shapes='"all"')
     root = tmp_path / "res"
     proc = _runner(root, str(path), "--jobs", "2")
     _wait_rows(root, 2, proc)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted: finished cells are in" in err
