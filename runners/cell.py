@@ -156,6 +156,10 @@ def run_cell(cell: Cell) -> dict[str, Any]:
                 raise ValueError(f"returned NaN in diagnostic {name!r} of method {cell.method!r}")
         diagnostics.update(runtime_s=runtime, peak_rss_mb=peak_rss_mb(), metrics_s=time.perf_counter() - t1)
         artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
+        for name, arr in artifacts.items():
+            if arr.dtype.kind not in "biufc":
+                raise TypeError(f"artifact {name!r} of method {cell.method!r} has dtype {arr.dtype}; "
+                                "artifacts must be numeric arrays (put other values in diagnostics)")
         result.update(status="ok", metrics=metrics, diagnostics=diagnostics, artifacts=artifacts,
                       runtime_s=runtime)
     except Exception:  # noqa: BLE001 - a failing cell is recorded, the run goes on

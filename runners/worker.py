@@ -126,7 +126,7 @@ def main(read_fd: int, write_fd: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     rx = Connection(read_fd, writable=False)
     tx = Connection(write_fd, readable=False)
-    from shapeuq.runners.cell import prepare, run_cell
+    from shapeuq.runners.cell import base_result, prepare, run_cell
 
     while True:
         try:
@@ -140,7 +140,11 @@ def main(read_fd: int, write_fd: int) -> None:
         except Exception:  # noqa: BLE001 - run_cell imports again and records the traceback
             pass
         tx.send(("started", cell.key))
-        tx.send(("result", run_cell(cell)))
+        result = run_cell(cell)
+        try:
+            tx.send(("result", result))
+        except Exception as exc:  # noqa: BLE001 - e.g. a diagnostic that does not pickle
+            tx.send(("result", base_result(cell, "failed", f"the cell's result could not be sent back: {exc!r}")))
 
 
 if __name__ == "__main__":
