@@ -33,7 +33,7 @@ def save_checkpoint(path: str | Path, net: SDFNet, latents: np.ndarray, meta: di
     tensors = {f"net.{k}": v for k, v in net_tensors(net).items()}
     tensors["training_latents"] = np.ascontiguousarray(latents, dtype=np.float32)
     for k, v in (extra or {}).items():
-        tensors[f"extra.{k}"] = np.ascontiguousarray(v)
+        tensors[f"extra.{k}"] = np.array(v, order="C")  # keeps 0-d arrays 0-d
     full = {"format": FORMAT, "architecture": net.arch.to_dict(), **meta}
     tmp = path.with_name(path.name + ".tmp")
     save_file(tensors, str(tmp), metadata={META_KEY: json.dumps(full, sort_keys=True)})

@@ -44,6 +44,8 @@ class TrainConfig:
     hidden: int = 256
     n_layers: int = 5
     snapshot_every: int = 10  # epochs
+    samples_near: int = 200_000  # cohort training samples per shape near the surfaces ...
+    samples_uniform: int = 20_000  # ... and uniform in the padded bounding box
     box_margin: float = 1.1  # scale = margin * half the largest extent of the training points
 
     @property
@@ -60,11 +62,11 @@ class TrainConfig:
 
 PROFILES: dict[str, TrainConfig] = {
     # seconds, for tests: a small network on 8 shapes
-    "tiny": TrainConfig(epochs=60, points_per_shape=2048, points_per_step=512, max_shapes=8,
+    "tiny": TrainConfig(epochs=60, points_per_step=512, max_shapes=8, samples_near=1792, samples_uniform=256,
                         latent_dim=16, hidden=64, n_layers=3, lr=0.005, lr_latent=0.01, snapshot_every=1000),
     # the shipped atlas: the paper's architecture, sized for ~40 min on a shared 2-core machine
-    "default": TrainConfig(epochs=300, points_per_shape=16384, points_per_step=512, lr_latent=0.01,
-                           snapshot_every=10),
+    "default": TrainConfig(epochs=70, points_per_step=256, samples_near=3584, samples_uniform=512,
+                           snapshot_every=5),
     # the paper: 2000 epochs on every training sample
     "paper": TrainConfig(epochs=2000, points_per_shape=0, points_per_step=2048, snapshot_every=20),
 }
@@ -203,9 +205,8 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
         bar.set_postfix(loss=f"{terms['total']:.3g}", rmse_mm=f"{terms['data_rmse_mm']:.3f}")
         if (epoch + 1) % config.snapshot_every == 0 and epoch + 1 < config.epochs:
             save_checkpoint(snap, net, latents.detach().numpy(), meta_now(epoch + 1), extra=_adam_state(opt))
-            if not progress:
-                log(f"epoch {epoch + 1}/{config.epochs}: loss {terms['total']:.4g}, "
-                    f"data RMSE {terms['data_rmse_mm']:.3f} mm (snapshot {snap.name})")
+            log(f"epoch {epoch + 1}/{config.epochs}: loss {terms['total']:.4g}, "
+                f"data RMSE {terms['data_rmse_mm']:.3f} mm (snapshot {snap.name})")
     bar.close()
     final = meta_now(config.epochs)
     path = save_checkpoint(out, net, latents.detach().numpy(), final)
@@ -215,26 +216,36 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
     return path
 
 
-def cohort_samples(config: TrainConfig) -> tuple[list[dict[str, np.ndarray]], dict[str, Any]]:
-    """The cohort's training samples and a description of the cohort (seed, version, ids)."""
+def _samples_of(args: tuple[str, int, int, int]) -> dict[str, np.ndarray]:
     from shapeuq.datasets import cohort
 
-    ids = list(cohort.shape_ids("train"))
+    shape_id, seed, near, uniform = args
+    return cohort.training_samples(shape_id, seed=seed, n_near=near, n_uniform=uniform)
+
+
+def cohort_samples(config: TrainConfig, cohort_seed: int = 0, jobs: int = 2
+                   ) -> tuple[list[dict[str, np.ndarray]], dict[str, Any]]:
+    """The cohort's training samples (built in `jobs` processes if not cached) and the cohort's description."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from shapeuq.datasets import cohort
+
+    ids = list(cohort.shape_ids("train", cohort_seed))
     if config.max_shapes:
         ids = ids[: config.max_shapes]
-    samples = [cohort.training_samples(i) for i in ids]
-    info = {"ids": ids}
-    for attr in ("COHORT_SEED", "SEED", "VERSION", "COHORT_VERSION"):
-        if hasattr(cohort, attr):
-            info[attr.lower()] = getattr(cohort, attr)
-    describe = getattr(cohort, "describe", None)
-    if callable(describe):
-        info["describe"] = describe()
+    todo = [(i, cohort_seed, config.samples_near, config.samples_uniform) for i in ids]
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            samples = list(pool.map(_samples_of, todo))
+    else:
+        samples = [_samples_of(t) for t in todo]
+    info = {"ids": ids, "seed": cohort_seed, "version": cohort.COHORT_VERSION,
+            "samples_near": config.samples_near, "samples_uniform": config.samples_uniform}
     return samples, {"cohort": info}
 
 
 def train_atlas(profile: str = "default", out: str | Path | None = None, seed: int = 0, resume: bool = True,
-                progress: bool = True) -> Path:
+                progress: bool = True, threads: int | None = None, jobs: int = 2) -> Path:
     """Train the named profile's atlas on the cohort; write it to `out` (default: the shipped checkpoint)."""
     from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
 
@@ -242,7 +253,9 @@ def train_atlas(profile: str = "default", out: str | Path | None = None, seed: i
         raise ValueError(f"unknown atlas profile {profile!r}; choose one of {', '.join(PROFILES)}")
     config = PROFILES[profile]
     out = Path(out) if out is not None else CHECKPOINT_DIR / f"{profile}.safetensors"
-    samples, meta = cohort_samples(config)
+    samples, meta = cohort_samples(config, jobs=jobs)
+    if threads:
+        torch.set_num_threads(int(threads))
     return train(config, samples, out, seed=seed, resume=resume, progress=progress,
                  meta={**meta, "profile": profile})
 
@@ -253,9 +266,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="checkpoint file (default: the shipped one for the profile)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-resume", action="store_true", help="ignore an existing snapshot")
-    p.add_argument("--quiet", action="store_true", help="no progress bar (log a line per snapshot)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    p.add_argument("--jobs", type=int, default=2, help="processes that build missing cohort samples")
     a = p.parse_args(argv)
-    train_atlas(a.profile, a.out, seed=a.seed, resume=not a.no_resume, progress=not a.quiet)
+    train_atlas(a.profile, a.out, seed=a.seed, resume=not a.no_resume, progress=not a.quiet,
+                threads=a.threads, jobs=a.jobs)
     return 0
 
 

@@ -1,0 +1,48 @@
+"""A Reconstruction given by latent codes of an atlas: one (MAP) or many (posterior samples).
+
+The predictive at a point is the distribution of the atlas SDF over the latent samples (a point
+estimate for a single code); the mesh is the zero level set of the MMSE (sample mean) or MAP code.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core.types import SURFACES, Predictive, Reconstruction
+
+
+class LatentReconstruction(Reconstruction):
+    """Reconstruction of all four surfaces from latent code(s) of `atlas`.
+
+    z_samples: (S, D) posterior samples, or (D,) a single code (MAP: zero-spread predictive).
+    z_mesh: the code whose level sets `mesh` returns (default: the sample mean, i.e. the MMSE).
+    """
+
+    def __init__(self, atlas: Any, z_samples: np.ndarray, *, z_mesh: np.ndarray | None = None,
+                 mesh_resolution: int = 128, covers: tuple[int, ...] = tuple(range(len(SURFACES))),
+                 diagnostics: dict[str, Any] | None = None, artifacts: dict[str, np.ndarray] | None = None):
+        super().__init__(covers, diagnostics, artifacts)
+        z = np.asarray(z_samples, dtype=np.float32)
+        d = atlas.latent_dim
+        if z.shape not in ((d,),) and not (z.ndim == 2 and z.shape[1] == d and len(z) >= 1):
+            raise ValueError(f"latent codes must have shape ({d},) or (S, {d}), got {z.shape}")
+        self.atlas = atlas
+        self.z_samples = z
+        self.z_mesh = (np.asarray(z_mesh, dtype=np.float32).reshape(d) if z_mesh is not None
+                       else (z if z.ndim == 1 else z.mean(axis=0)))
+        self.mesh_resolution = int(mesh_resolution)
+
+    @property
+    def is_point(self) -> bool:
+        return self.z_samples.ndim == 1
+
+    def _predictive(self, points: np.ndarray, surface: int) -> Predictive:
+        sdf = self.atlas.sdf_mm_numpy(points, self.z_samples)[..., surface]
+        if self.is_point:
+            return Predictive.point(sdf.astype(np.float64))
+        return Predictive(samples=sdf.astype(np.float64))
+
+    def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
+        return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution)
