@@ -101,6 +101,7 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
         "jobs": sorted({r["jobs"] for r in runs if r["jobs"]}),
         "versions": {k: ", ".join(sorted(v)) for k, v in sorted(versions.items())},
         "cell_runtime_s": math.fsum(r["runtime_s"] or 0.0 for r in rows),
+        "metrics_s": math.fsum(r["diagnostics"].get("metrics_s") or 0.0 for r in rows),
         "wall_s": math.fsum(r["wall_s"] or 0.0 for r in runs),
         "cells": len(rows),
     }
@@ -119,7 +120,8 @@ def render_markdown(table: Table, prov: dict[str, Any]) -> str:
         + (f" (runs at {', '.join(prov['run_revisions'])})" if prov["run_revisions"] else ""),
         f"- suite: {prov['suite']}; cores: {', '.join(map(str, prov['cores']))}"
         + (f"; jobs: {', '.join(map(str, prov['jobs']))}" if prov["jobs"] else ""),
-        f"- total runtime: {prov['cell_runtime_s']:.1f} s in cells, {prov['wall_s']:.1f} s wall clock, "
+        f"- total runtime: {prov['cell_runtime_s']:.1f} s fitting, {prov['metrics_s']:.1f} s scoring, "
+        f"{prov['wall_s']:.1f} s wall clock, "
         f"{prov['cells']} cells",
         f"- versions: {'; '.join(f'{k} {v}' for k, v in prov['versions'].items()) or 'n/a'}",
         "- values are means over the cells with status ok; ↓ lower is better, ↑ higher is better; "

@@ -37,7 +37,7 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
     assert main(["run", str(suite), "--jobs", "2", "--quiet", *args]) == 0
     assert main(["publish", "--results", str(results), "--out", str(board)]) == 0
     table = (board / "toy.md").read_text()
-    assert "suite: toyrun" in table and "git revision:" in table and "cores:" in table and "versions:" in table
+    assert "suite: toyrun" in table and "total runtime:" in table and "git revision:" in table and "cores:" in table and "versions:" in table
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in table.splitlines() if line.startswith("| ") and "---" not in line}
     assert rows["method"][:2] == ["cells ok", "toy_abs [mm] ↓"]
@@ -62,6 +62,9 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
         assert list(frame.columns) == ["experiment", "method", "shape", "scenario", "repetition", "status",
                                        "runtime_s", "toy_abs", "toy_std"]
         assert len(frame) == 8 and set(frame["status"]) == {"ok", "failed"}
+    # the leaderboard value is the mean over the method's ok cells
+    mean = frame[(frame["method"] == "sphere-fit") & (frame["status"] == "ok")]["toy_abs"].mean()
+    assert csv.loc["sphere-fit", "toy_abs"] == pytest.approx(mean, rel=1e-12)
 
 
 def test_run_errors_are_one_clear_line(discovered, tmp_path, capsys):
