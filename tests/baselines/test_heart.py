@@ -1,7 +1,5 @@
 """Both baselines on a test heart: LV observed, RV not; oracle and estimated normals; the metrics."""
 
-import importlib.util
-
 import numpy as np
 import pytest
 
@@ -25,12 +23,6 @@ def _estimated_normals(pts: np.ndarray) -> np.ndarray:
 
 def _observation(shape, normals: str, n: int = 150) -> Observation:
     """n area-uniform points on each LV surface (no RV points), with oracle or estimated normals."""
-    if importlib.util.find_spec("shapeuq.datasets.scenarios") is not None:
-        from shapeuq.datasets import scenarios
-
-        if hasattr(scenarios, "surface_points"):
-            return scenarios.surface_points(shape, np.random.default_rng(0), n=n, surfaces=(0, 1),
-                                            sigma=0.0, normals=normals)
     from shapeuq.metrics.geometry import face_normals, sample_surface
 
     rng = np.random.default_rng(0)
