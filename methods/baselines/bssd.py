@@ -35,7 +35,7 @@ from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Method, Observation
 
 from .grid import (
-    Grid, GridReconstruction, _cells, check_grid_params, dct_matrix, dct_solve, fit_grid, interpolate_gradient,
+    Grid, GridReconstruction, _cells, check_grid_params, dct_matrix, dct_solve, fit_grid,
     neumann_eigenvalues, reconstruct_surfaces, trilinear_matrix,
 )
 
@@ -46,7 +46,6 @@ class BSSDField:
 
     mean: np.ndarray
     var: np.ndarray | None
-    grad_norm: np.ndarray
 
 
 def point_rows(grid: Grid, points: np.ndarray):
@@ -124,7 +123,6 @@ def bssd(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sigma: fl
     y = np.concatenate([np.zeros(p), nrm[:, 0], nrm[:, 1], nrm[:, 2]])
     beta = scipy.linalg.cho_solve(chol, y)
     mean = dct_solve((j.T @ beta).reshape(grid.shape), q_eig, workers=workers)
-    grad = np.linalg.norm(interpolate_gradient(grid, mean, pts), axis=1)
     var = None
     if variance:
         # diag(Q^-1 J^T C^-1 J Q^-1) = sum_k (Q^-1 J^T Lc^-T e_k)^2, on the nodes J touches
@@ -139,7 +137,7 @@ def bssd(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sigma: fl
             z = dct_solve(rhs.reshape((-1,) + grid.shape), q_eig, workers=workers)
             red += np.einsum("rabc,rabc->abc", z, z)
         var = np.maximum(prior_variance(grid, q_eig) - red, 0.0)
-    return BSSDField(mean=mean, var=var, grad_norm=grad)
+    return BSSDField(mean=mean, var=var)
 
 
 def bssd_dense(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sigma: float,
@@ -164,8 +162,7 @@ def bssd_dense(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sig
     a = q + jd.T @ s_inv @ jd
     cov = np.linalg.inv(a)
     mean = (cov @ (jd.T @ (s_inv @ y))).reshape(grid.shape)
-    grad = np.linalg.norm(interpolate_gradient(grid, mean, pts), axis=1)
-    return BSSDField(mean=mean, var=np.diag(cov).reshape(grid.shape), grad_norm=grad)
+    return BSSDField(mean=mean, var=np.diag(cov).reshape(grid.shape))
 
 
 @method("bssd")

@@ -149,13 +149,8 @@ def dct_solve(rhs: np.ndarray, eigenvalues: np.ndarray, workers: int = 1) -> np.
     return dct3(dct3(rhs, workers=workers) / eigenvalues, inverse=True, workers=workers)
 
 
-def forward_difference(f: np.ndarray, axis: int, h: float) -> np.ndarray:
-    """G_axis f on the staggered grid (axis shorter by one)."""
-    return np.diff(f, axis=axis) / h
-
-
 def forward_difference_adjoint(v: np.ndarray, axis: int, h: float) -> np.ndarray:
-    """G_axis^T v: the adjoint of `forward_difference` (minus a divergence), back on the nodes."""
+    """G_axis^T v for v on the staggered grid of axis (G_axis f = np.diff(f, axis) / h): minus a divergence."""
     pad = [(0, 0)] * v.ndim
     pad[axis] = (1, 1)
     return -np.diff(np.pad(v, pad), axis=axis) / h

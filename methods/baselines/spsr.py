@@ -40,7 +40,7 @@ from .grid import (
 )
 
 EPS = 1e-6  # the reference's regulariser of the Laplacian's constant null space
-EXACT_MAX_NODES = 20 ** 3
+EXACT_MAX_NODES = 16 ** 3
 
 
 def bspline3(x: np.ndarray) -> np.ndarray:
@@ -58,11 +58,10 @@ def kernel_1d(a: np.ndarray, b: np.ndarray, scale: float) -> np.ndarray:
 
 @dataclass
 class SPSRField:
-    """Mean and variance node fields (nx, ny, nz) and the point sampling density."""
+    """Mean and variance node fields (nx, ny, nz) of the implicit."""
 
     mean: np.ndarray
     var: np.ndarray | None
-    density: np.ndarray
 
 
 def sampling_density(grid: Grid, points: np.ndarray) -> np.ndarray:
@@ -86,7 +85,7 @@ def spsr(points: np.ndarray, normals: np.ndarray, grid: Grid, *, sigma: float = 
     """SPSR mean (and variance) of the implicit on the nodes of `grid` (same units as points).
 
     `variance`: None (mean only), "scalable" (DCT + exponential sums, O(N) memory) or
-    "exact" (dense, grids of at most 20^3 nodes).
+    "exact" (dense, grids of at most 16^3 nodes).
     """
     pts = np.asarray(points, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)
@@ -117,7 +116,7 @@ def spsr(points: np.ndarray, normals: np.ndarray, grid: Grid, *, sigma: float = 
         var = _variance_scalable(grid, k2, dinv, sigma, lam, workers, batch)
     if var is not None:
         var = var - var.min() + sigma_n ** 2 + EPS
-    return SPSRField(mean=mean, var=var, density=dens)
+    return SPSRField(mean=mean, var=var)
 
 
 def _gradient_matrix(grid: Grid):

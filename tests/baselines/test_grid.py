@@ -8,7 +8,7 @@ from scipy.sparse.linalg import spsolve
 
 from shapeuq.methods.baselines.grid import (
     Grid, GridReconstruction, SurfaceField, dct_solve, difference_matrix, fit_grid,
-    forward_difference, forward_difference_adjoint, interpolate, interpolate_gradient,
+    forward_difference_adjoint, interpolate, interpolate_gradient,
     marching_cubes, neumann_eigenvalues,
 )
 
@@ -43,8 +43,9 @@ def test_difference_adjoint():
     rng = np.random.default_rng(2)
     f = rng.normal(size=GRID.shape)
     for axis in range(3):
-        v = rng.normal(size=forward_difference(f, axis, GRID.h).shape)
-        lhs = np.sum(forward_difference(f, axis, GRID.h) * v)
+        gf = np.diff(f, axis=axis) / GRID.h
+        v = rng.normal(size=gf.shape)
+        lhs = np.sum(gf * v)
         rhs = np.sum(f * forward_difference_adjoint(v, axis, GRID.h))
         assert lhs == pytest.approx(rhs, rel=1e-12)
 
