@@ -105,3 +105,13 @@ def test_params_are_validated():
         SPSR.make_params({"variance": "dense"})
     with pytest.raises(ValueError, match="units"):
         SPSR.make_params({"units": "mm"})
+
+
+def test_surface_with_too_few_points_is_not_covered(sphere_obs):
+    pts = np.concatenate([sphere_obs.points, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
+    nrm = np.concatenate([sphere_obs.normals, [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
+    obs = Observation(points=pts, surface=np.concatenate([sphere_obs.surface, [3, 3]]),
+                      sdf=np.zeros(len(pts)), normals=nrm, normals_source="oracle")
+    rec = SPSR(SPSR.make_params({"grid": 10})).fit(obs, Context())
+    assert rec.covers == (0, 1)
+    assert rec.diagnostics["not_covered_few_points"] == "rv_epi"
