@@ -118,3 +118,16 @@ def test_atlas_from_unknown_format_is_rejected(tmp_path):
                            {"normalisation": {"center": [0, 0, 0], "scale": 1.0}, "config": {"sigma": 1.0}})
     a = Atlas(*load_checkpoint(path)[:3])
     assert a.latent_dim == 4 and a.n_surfaces == 4
+
+
+def test_committed_tiny_atlas_loads_by_name():
+    a = load_atlas("tiny")
+    assert a is load_atlas("tiny") and a.n_surfaces == 4
+    meta = a.meta
+    assert meta["profile"] == "tiny" and meta["cohort"]["version"] and len(meta["cohort"]["ids"]) == len(a.training_latents)
+    assert set(meta["final_losses"]) >= {"total", "data", "latent", "lipschitz"}
+    pts = a.center + a.scale * np.random.default_rng(0).uniform(-0.8, 0.8, (200, 3))
+    z = a.training_latents[:2]
+    assert np.abs(np.asarray(a.jax_sdf_mm(pts, z)) - a.sdf_mm_numpy(pts, z)).max() / a.scale < 1e-5
+    verts, faces = a.mesh(a.training_latents[0], "lv_epi", resolution=32)
+    assert len(faces) > 100

@@ -1,0 +1,95 @@
+"""Quality check of a shipped atlas: MAP from noise-free surface points of each test heart.
+
+For every held-out test heart: (a) `--n-points` points spread evenly over all four surfaces,
+(b) the same number on the LV surfaces only (endo + epi). Runs `deepsdf-map`, meshes each
+surface at `--resolution`^3 and prints the Chamfer (unsquared, symmetric) and Hausdorff
+distances per surface against the ground truth. The README reports its output.
+
+    .venv/bin/python benchmarks/atlas_quality.py --atlas default [--out results.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+
+def observation(shape, surfaces: tuple[int, ...], n: int, rng: np.random.Generator):
+    from shapeuq.core.types import Observation
+
+    counts = np.full(len(surfaces), n // len(surfaces))
+    counts[: n % len(surfaces)] += 1
+    pts = [shape.sample_surface(int(c), s, rng)[0] for s, c in zip(surfaces, counts)]
+    lab = np.concatenate([np.full(c, s) for s, c in zip(surfaces, counts)])
+    return Observation(points=np.concatenate(pts), surface=lab, sdf=np.zeros(len(lab)), shape_id=shape.id)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--atlas", default="default")
+    p.add_argument("--n-points", type=int, default=1000)
+    p.add_argument("--resolution", type=int, default=128)
+    p.add_argument("--inits", type=int, default=8)
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--lr", type=float, default=0.01)
+    p.add_argument("--prior", default="paper")
+    p.add_argument("--distance-points", type=int, default=20000, help="area-uniform samples per mesh for CD/HD")
+    p.add_argument("--shapes", type=int, default=4, help="how many test hearts")
+    p.add_argument("--out", default=None, help="write the per-surface numbers as JSON")
+    a = p.parse_args(argv)
+
+    import torch
+
+    from shapeuq.core.types import SURFACES, Context
+    from shapeuq.datasets import cohort
+    from shapeuq.methods.deepsdf.atlas import load_atlas
+    from shapeuq.methods.deepsdf.map_method import DeepSDFMAP
+    from shapeuq.metrics.geometry import surface_distances
+
+    torch.set_num_threads(1)
+    atlas = load_atlas(a.atlas)
+    method = DeepSDFMAP(DeepSDFMAP.make_params({"n_inits": a.inits, "steps": a.steps, "lr": a.lr, "prior": a.prior,
+                                                "mesh_resolution": a.resolution}))
+    rows = []
+    for k, sid in enumerate(cohort.shape_ids("test")[: a.shapes]):
+        shape = cohort.get_shape(sid)
+        for case, surfaces in (("all four", (0, 1, 2, 3)), ("LV only", (0, 1))):
+            rng = np.random.default_rng(np.random.SeedSequence([2026, k, len(surfaces)]))
+            obs = observation(shape, surfaces, a.n_points, rng)
+            t0 = time.perf_counter()
+            rec = method.fit(obs, Context(seed=k, atlas=atlas))
+            fit_s = time.perf_counter() - t0
+            row = {"shape": sid, "case": case, "fit_s": round(fit_s, 1),
+                   "objective": rec.diagnostics["objective_best"]}
+            for s, name in enumerate(SURFACES):
+                try:
+                    d = surface_distances(rec.mesh(s), shape.mesh(s), n_points=a.distance_points)
+                    row[f"cd_{name}"], row[f"hd_{name}"] = d.cd, d.hd
+                except ValueError as exc:  # an empty/open level set counts as a failure, reported
+                    row[f"cd_{name}"] = row[f"hd_{name}"] = float("nan")
+                    print(f"{sid} {case} {name}: {exc}", file=sys.stderr)
+            rows.append(row)
+            print(f"{sid:7s} {case:9s} fit {fit_s:5.1f} s  CD " +
+                  "  ".join(f"{n} {row['cd_' + n]:.2f}" for n in SURFACES) + " mm", file=sys.stderr)
+    print(f"\natlas {a.atlas}: MAP from {a.n_points} noise-free points, {a.inits} inits x {a.steps} Adam steps "
+          f"(lr {a.lr}), meshes {a.resolution}^3; CD = unsquared symmetric Chamfer, HD = Hausdorff, mm")
+    print(f"| case | {' | '.join('CD ' + n for n in SURFACES)} | mean CD | {' | '.join('HD ' + n for n in SURFACES)} |")
+    print("|---" * (2 + 2 * len(SURFACES)) + "|")
+    for case in ("all four", "LV only"):
+        sel = [r for r in rows if r["case"] == case]
+        cd = [np.mean([r[f"cd_{n}"] for r in sel]) for n in SURFACES]
+        hd = [np.mean([r[f"hd_{n}"] for r in sel]) for n in SURFACES]
+        print(f"| {case} | {' | '.join(f'{v:.2f}' for v in cd)} | {np.mean(cd):.2f} | "
+              f"{' | '.join(f'{v:.2f}' for v in hd)} |")
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
