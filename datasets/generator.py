@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
-GENERATOR_VERSION = "bv-1"
+from shapeuq.datasets import meshcheck
+
+GENERATOR_VERSION = "bv-2"
 GRID_MM = 0.9
 MAX_SIMPLIFY_ERROR_MM = 0.05
 
@@ -52,6 +54,7 @@ ACCEPT = {"lv_volume_ml": (108.0, 205.0), "rv_volume_ml": (108.0, 205.0), "lv_le
 _N_MODES = 10
 _SMOOTH_CAP = 3.0
 _SMOOTH_SEPTUM = 4.0
+_CAP_DOME = 0.002
 
 
 def sample_params(rng: np.random.Generator) -> dict[str, Any]:
@@ -123,6 +126,9 @@ def implicit_fields(p: dict[str, Any], x, y, z) -> list[np.ndarray]:
     epi = np.minimum(epi, endo - 5.0)  # keep the LV wall at least 5 mm thick
     n, q = basal_plane(p)
     plane = n[0] * (x - q[0]) + n[1] * (y - q[1]) + n[2] * (z - q[2])
+    # dome the cap slightly (curvature radius 1 / (2 _CAP_DOME) mm): a flat cap would let the
+    # decimation make long slivers and coplanar fold-overs
+    plane = plane - _CAP_DOME * (x * x + z * z + y * y - (n[0] * x + n[1] * y + n[2] * z) ** 2)
     lv_endo = _smax(endo, plane, _SMOOTH_CAP)
     lv_epi = _smax(epi, plane, _SMOOTH_CAP)
 
@@ -211,10 +217,11 @@ def two_sided_error(v1, f1, v2, f2) -> float:
 
 
 def simplify(mesh, max_error: float = MAX_SIMPLIFY_ERROR_MM):
-    """Quadric decimation to the coarsest mesh whose two-sided error is below `max_error` mm.
+    """Quadric decimation to the coarsest mesh that passes every check, and its error.
 
-    Returns (vertices, faces, error_mm). Rejects results that are not watertight or not
-    consistently wound, falling back to a finer target.
+    A candidate must be closed and consistently wound, free of self-intersections and of
+    fold-overs, and within `max_error` mm of the marching-cubes mesh (two-sided); otherwise a
+    finer decimation is tried. Returns (vertices, faces, error_mm).
     """
     import open3d as o3d
     import trimesh
@@ -222,17 +229,21 @@ def simplify(mesh, max_error: float = MAX_SIMPLIFY_ERROR_MM):
     src = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices),
                                     o3d.utility.Vector3iVector(mesh.faces))
     v0, f0 = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    for quadric in (0.1 * max_error ** 2, 0.02 * max_error ** 2, 0.004 * max_error ** 2):
+    for quadric in (0.1 * max_error ** 2, 0.02 * max_error ** 2, 0.004 * max_error ** 2, 0.0008 * max_error ** 2):
         out = src.simplify_quadric_decimation(target_number_of_triangles=len(f0) // 20, maximum_error=quadric)
         out.remove_degenerate_triangles()
         out.remove_unreferenced_vertices()
         tm = trimesh.Trimesh(np.asarray(out.vertices), np.asarray(out.triangles), process=True, validate=True)
-        if not (tm.is_watertight and tm.is_winding_consistent) or tm.volume <= 0:
+        v, f = np.asarray(tm.vertices), np.asarray(tm.faces)
+        if not meshcheck.is_watertight(f) or tm.volume <= 0 or meshcheck.degenerate_faces(v, f, 1e-6).any():
             continue
-        err = two_sided_error(v0, f0, np.asarray(tm.vertices), np.asarray(tm.faces))
+        if meshcheck.flipped_faces(v, f, v0, f0).any() or len(meshcheck.self_intersections(v, f)):
+            continue
+        err = two_sided_error(v0, f0, v, f)
         if err < max_error:
-            return np.asarray(tm.vertices), np.asarray(tm.faces), err
-    return v0, f0, 0.0
+            return v, f, err
+    raise RuntimeError("quadric decimation found no valid simplification; the marching-cubes mesh is "
+                       "kept out of the cohort rather than used unchecked")
 
 
 def generate_heart(p: dict[str, Any], spacing: float = GRID_MM) -> tuple[list[np.ndarray], list[np.ndarray], dict]:

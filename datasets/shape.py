@@ -88,12 +88,9 @@ class Shape:
         """Outward unit vertex normals (V, 3): area-weighted means of the adjacent face normals."""
         s = surface_index(surface)
         if s not in self._vnormals:
-            v, f = self.vertices[s], self.faces[s]
-            fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
-            vn = np.zeros_like(v)
-            for k in range(3):
-                np.add.at(vn, f[:, k], fn)
-            self._vnormals[s] = vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+            from shapeuq.datasets.meshcheck import vertex_normals
+
+            self._vnormals[s] = vertex_normals(self.vertices[s], self.faces[s])
         return self._vnormals[s]
 
     def normals(self, points: np.ndarray, surface: int | str) -> np.ndarray:
