@@ -24,7 +24,7 @@ import numpy as np
 
 from shapeuq.datasets import meshcheck
 
-GENERATOR_VERSION = "bv-2"
+GENERATOR_VERSION = "bv-3"
 GRID_MM = 0.9
 MAX_SIMPLIFY_ERROR_MM = 0.05
 
@@ -34,8 +34,8 @@ PARAM_DISTRIBUTIONS: dict[str, tuple[float, float, float, float]] = {
     "lv_aspect": (1.0, 0.03, 0.94, 1.06),        # ratio of the two transverse cavity semi-axes
     "lv_half_length": (67.0, 3.0, 61.0, 73.0),   # equator-to-apex cavity semi-axis
     "lv_shape": (2.6, 0.2, 2.2, 3.0),           # superellipsoid exponent along the axis (2 = ellipsoid)
-    "lv_wall_base": (9.5, 0.8, 8.0, 11.5),       # LV wall thickness at the base
-    "lv_wall_apex": (8.0, 0.6, 7.0, 10.0),       # LV wall thickness at the apex
+    "lv_wall_base": (10.5, 0.8, 9.0, 12.5),       # LV wall thickness at the base
+    "lv_wall_apex": (9.0, 0.6, 8.0, 11.0),       # LV wall thickness at the apex
     "base_height": (11.0, 1.5, 8.0, 14.0),       # basal plane height above the LV equator
     "base_tilt_deg": (10.0, 3.0, 3.0, 18.0),     # basal plane tilt from the short-axis plane
     "base_tilt_dir_deg": (0.0, 20.0, -40.0, 40.0),  # direction of the tilt around the long axis

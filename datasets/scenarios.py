@@ -1,0 +1,164 @@
+"""Observation scenarios: how sparse, noisy point clouds are drawn from a heart.
+
+Each scenario is `fn(shape, rng, **params) -> Observation`, registered with `@scenario(name)`;
+its keyword defaults are its parameters. Points are area-uniform on the chosen surfaces, with
+noise along the true outward normal, y = x + n(x) N(0, sigma^2) (the paper's eq. 4); the target
+signed distance is 0 (the paper's s_k) and `true_points` holds the noise-free positions.
+
+Normals: "none"; "oracle" = the true normals at the noise-free points, each rotated by an
+angle ~ |N(0, normal_noise_deg^2)| about a random tangent axis; "estimated" = open3d PCA normals
+of each surface's observed points (k nearest neighbours), made consistent by tangent-plane
+propagation and turned outward by the divergence-theorem sign (sum of (p - c) . n > 0).
+`Observation.normal_error_deg` is the mean angle between the given and the true normals.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shapeuq.core.registry import scenario
+from shapeuq.core.types import NORMALS_SOURCES, SURFACES, Observation, surface_index
+from shapeuq.datasets.shape import Shape
+
+NORMAL_NEIGHBOURS = 12
+
+
+def allocate(n: int, weights: np.ndarray) -> np.ndarray:
+    """Split n into integer counts proportional to weights (largest remainder; deterministic)."""
+    w = np.asarray(weights, dtype=np.float64)
+    raw = n * w / w.sum()
+    counts = np.floor(raw).astype(int)
+    counts[np.argsort(-(raw - counts), kind="stable")[: n - counts.sum()]] += 1
+    return counts
+
+
+def perturb_normals(normals: np.ndarray, noise_deg: float, rng: np.random.Generator) -> np.ndarray:
+    """Rotate each unit normal by |N(0, noise_deg^2)| degrees about a random tangent axis."""
+    if noise_deg <= 0:
+        return normals.copy()
+    r = rng.normal(size=normals.shape)
+    t = r - np.einsum("ij,ij->i", r, normals)[:, None] * normals
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
+    theta = np.radians(np.abs(rng.normal(scale=noise_deg, size=len(normals))))[:, None]
+    return np.cos(theta) * normals + np.sin(theta) * t
+
+
+def estimate_normals(points: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarray:
+    """Outward unit normals of one surface's point cloud (open3d PCA + consistent orientation).
+
+    The global sign makes sum_i (p_i - c) . n_i positive: for a closed (or convex, partial)
+    surface sampled uniformly this is 3 x the enclosed volume, so positive means outward.
+    """
+    import open3d as o3d
+
+    m = len(points)
+    if m < 5:
+        raise ValueError(f"normal estimation needs at least 5 points on a surface, got {m}; "
+                         "use more points or normals='oracle'")
+    k = min(k, m - 1)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    pcd.orient_normals_consistent_tangent_plane(k)
+    n = np.asarray(pcd.normals).copy()
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    if np.einsum("ij,ij->i", points - points.mean(axis=0), n).sum() < 0:
+        n = -n
+    return n
+
+
+def angular_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (degrees) between corresponding unit vectors (orientation counts: a flip is 180)."""
+    return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)))
+
+
+def make_observation(shape: Shape, rng: np.random.Generator, true_points: np.ndarray, labels: np.ndarray,
+                     true_normals: np.ndarray, sigma: float, normals: str, normal_noise_deg: float,
+                     name: str, params: dict) -> Observation:
+    """Add normal noise (eq. 4) and the requested normals to noise-free surface points."""
+    if normals not in NORMALS_SOURCES:
+        raise ValueError(f"normals must be one of {', '.join(NORMALS_SOURCES)}, got {normals!r}")
+    if sigma < 0 or normal_noise_deg < 0:
+        raise ValueError("sigma and normal_noise_deg must be non-negative")
+    pts = true_points + true_normals * rng.normal(scale=sigma, size=(len(true_points), 1)) if sigma > 0 \
+        else true_points.copy()
+    given, err = None, None
+    if normals == "oracle":
+        given = perturb_normals(true_normals, normal_noise_deg, rng)
+    elif normals == "estimated":
+        given = np.zeros_like(pts)
+        for s in np.unique(labels):
+            on = labels == s
+            given[on] = estimate_normals(pts[on])
+    if given is not None:
+        err = float(angular_error_deg(given, true_normals).mean())
+    return Observation(points=pts, surface=labels, sdf=np.zeros(len(pts)), shape_id=shape.id, scenario=name,
+                       params=dict(params), normals=given, normals_source=normals, normal_error_deg=err,
+                       true_points=true_points)
+
+
+def _sample(shape: Shape, rng: np.random.Generator, counts: dict[int, int]) -> tuple[np.ndarray, ...]:
+    pts, nrm, lab = [], [], []
+    for s, c in counts.items():
+        if c > 0:
+            p, n = shape.sample_surface(c, s, rng)
+            pts.append(p)
+            nrm.append(n)
+            lab.append(np.full(c, s))
+    return np.concatenate(pts), np.concatenate(nrm), np.concatenate(lab)
+
+
+@scenario("surface_points")
+def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surfaces: list = [0, 1, 2, 3],  # noqa: B006
+                   sigma: float = 0.0, normals: str = "none", normal_noise_deg: float = 0.0) -> Observation:
+    """n area-uniform points on the chosen surfaces, split over them in proportion to their area."""
+    if n < 1:
+        raise ValueError(f"surface_points needs n >= 1, got {n}")
+    idx = sorted({surface_index(s) for s in surfaces})
+    if not idx:
+        raise ValueError(f"surfaces must name at least one of {', '.join(SURFACES)}")
+    counts = allocate(int(n), np.array([shape.area(s) for s in idx]))
+    pts, nrm, lab = _sample(shape, rng, dict(zip(idx, counts.tolist())))
+    params = dict(n=int(n), surfaces=idx, sigma=sigma, normals=normals, normal_noise_deg=normal_noise_deg)
+    return make_observation(shape, rng, pts, lab, nrm, sigma, normals, normal_noise_deg, "surface_points", params)
+
+
+@scenario("lv_only")
+def lv_only(shape: Shape, rng: np.random.Generator, n: int = 200, sigma: float = 0.0, normals: str = "none",
+            normal_noise_deg: float = 0.0) -> Observation:
+    """n points on the LV endo- and epicardium only (area-proportional), for cross-chamber inference."""
+    obs = surface_points(shape, rng, n=n, surfaces=[0, 1], sigma=sigma, normals=normals,
+                         normal_noise_deg=normal_noise_deg)
+    obs.scenario = "lv_only"
+    obs.params.pop("surfaces")
+    return obs
+
+
+def sparsity_cutoff(shape: Shape, level: int) -> float:
+    """Upper y bound (mm) of sparsity level l: the lower l/5 of the LV surfaces' y-range."""
+    y = np.concatenate([shape.vertices[0][:, 1], shape.vertices[1][:, 1]])
+    return float(y.min() + (y.max() - y.min()) * level / 5.0)
+
+
+@scenario("sparsity")
+def sparsity(shape: Shape, rng: np.random.Generator, level: int = 1, sigma: float = 0.0, normals: str = "none",
+             normal_noise_deg: float = 0.0) -> Observation:
+    """The paper's partial-data scenario: 20 * level points on the LV endo- and epicardium
+    (area-uniform over both) whose noise-free y lies in the lower level/5 of the LV y-range."""
+    level = int(level)
+    if not 1 <= level <= 5:
+        raise ValueError(f"sparsity level must be 1..5, got {level}")
+    want = 20 * level
+    cut = sparsity_cutoff(shape, level)
+    areas = np.array([shape.area(0), shape.area(1)])
+    pts, nrm, lab = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=int))
+    pool = 4 * want * 5 // level + 64
+    while len(pts) < want:
+        c = rng.multinomial(pool, areas / areas.sum())
+        p, n, lb = _sample(shape, rng, {0: int(c[0]), 1: int(c[1])})
+        keep = p[:, 1] <= cut
+        pts, nrm, lab = (np.concatenate([pts, p[keep]]), np.concatenate([nrm, n[keep]]),
+                         np.concatenate([lab, lb[keep]]))
+    order = rng.permutation(len(pts))[:want]
+    params = dict(level=level, sigma=sigma, normals=normals, normal_noise_deg=normal_noise_deg, y_max=cut)
+    return make_observation(shape, rng, pts[order], lab[order], nrm[order], sigma, normals, normal_noise_deg,
+                            "sparsity", params)

@@ -1,0 +1,59 @@
+"""Anatomical measurements of a heart, computed from its meshes (not from its parameters)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shapeuq.datasets.shape import Shape
+
+# measurement -> (label, unit, anatomical range quoted by the issue / literature)
+MEASURES = {
+    "lv_volume_ml": ("LV cavity volume", "mL", (100.0, 220.0)),
+    "rv_volume_ml": ("RV cavity volume", "mL", (100.0, 220.0)),
+    "lv_myocardium_ml": ("LV myocardial volume", "mL", None),
+    "lv_length_mm": ("LV long axis (epicardial apex to highest basal point, along y)", "mm", (80.0, 100.0)),
+    "lv_diameter_mm": ("LV cavity diameter (largest short-axis slice)", "mm", (45.0, 55.0)),
+    "lv_wall_mm": ("LV wall thickness (mean)", "mm", (7.0, 12.0)),
+    "lv_wall_apex_mm": ("LV wall thickness at the apex", "mm", None),
+    "rv_wall_mm": ("RV free-wall thickness (mean)", "mm", (2.0, 5.0)),
+}
+
+_SAMPLES = 4000
+
+
+def measure(shape: Shape, seed: int = 0) -> dict[str, float]:
+    """Volumes, lengths and wall thicknesses of one heart (mm, mL), from its four meshes.
+
+    Wall thicknesses are means over area-uniform surface samples of the distance to the
+    opposite wall, leaving out the basal caps (where endo- and epicardium meet) and, for the
+    RV, the septum (RV endocardium lying on the LV epicardium).
+    """
+    rng = np.random.default_rng(seed)
+    out = {
+        "lv_volume_ml": shape.volume(0),
+        "rv_volume_ml": shape.volume(2),
+        "lv_myocardium_ml": shape.volume(1) - shape.volume(0),
+    }
+    epi_y = shape.vertices[1][:, 1]
+    out["lv_length_mm"] = float(epi_y.max() - epi_y.min())
+
+    endo = shape.vertices[0]
+    y = endo[:, 1]
+    diam = []
+    for lo in np.arange(y.min() + 2.0, y.max() - 8.0, 2.0):
+        band = endo[(y >= lo) & (y < lo + 2.0)][:, [0, 2]]
+        if len(band) >= 12:
+            diam.append(2.0 * np.linalg.norm(band - band.mean(axis=0), axis=1).mean())
+    out["lv_diameter_mm"] = float(max(diam))
+
+    p, _ = shape.sample_surface(_SAMPLES, 0, rng)
+    d = np.abs(shape.sdf(p, 1))
+    out["lv_wall_mm"] = float(d[d > 1.0].mean())
+    apex = endo[np.argmin(y)][None]
+    out["lv_wall_apex_mm"] = float(np.abs(shape.sdf(apex, 1))[0])
+
+    p, _ = shape.sample_surface(_SAMPLES, 2, rng)
+    free = (shape.sdf(p, 1) > 1.0)
+    d = np.abs(shape.sdf(p[free], 3))
+    out["rv_wall_mm"] = float(d[d > 0.5].mean())
+    return {k: float(v) for k, v in out.items()}
