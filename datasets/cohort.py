@@ -59,6 +59,8 @@ def shape_ids(split: str = "test", seed: int = 0) -> list[str]:
 
 def _parse(shape_id: str) -> tuple[str, int]:
     m = _ID_RE.match(shape_id)
+    if m and int(m.group(2) or m.group(4)) >= (N_TRAIN if m.group(1) else N_TEST):
+        m = None
     if not m:
         raise ValueError(f"unknown synthetic shape id {shape_id!r}; ids are test-0..test-{N_TEST - 1} "
                          f"and train-00..train-{N_TRAIN - 1:02d}")
