@@ -208,8 +208,8 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     jobs = jobs or default_jobs()
     store.plan(suite, cells, metric_columns(cells))
     done = store.statuses()
-    todo = [c for c in cells if fresh or done.get(c.key) != "ok"]
-    progress = Progress(len(todo), quiet, already=len(cells) - len(todo))
+    to_run = [c for c in cells if fresh or done.get(c.key) != "ok"]
+    progress = Progress(len(to_run), quiet, already=len(cells) - len(to_run))
     t0 = time.monotonic()
     run_id = store.start_run(suite=suite, started_at=now(),
                              cores=os.cpu_count(), jobs=jobs, executor=executor, git_revision=git_revision(),
@@ -222,7 +222,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     outcome = "interrupted"
     try:
         runnable = []
-        for cell in todo:
+        for cell in to_run:
             if cell.unavailable:
                 on_result(cell, base_result(cell, "skipped", f"method unavailable: {cell.unavailable}"))
             else:
