@@ -21,7 +21,7 @@ from shapeuq.runners.suite import load_suite
 
 EXPECTED = {
     "toy-mean": "ok", "toy-mean-sweep[jitter=0.0]": "ok", "toy-mean-sweep[jitter=1.0]": "ok",
-    "toy-truth": "ok", "toy-raise": "failed", "toy-hang": "timeout", "toy-abort": "failed",
+    "toy-truth": "ok", "toy-raise": "failed", "toy-hang": "timeout", "toy-abort": "failed", "toy-segv": "failed", "toy-oom": "failed",
     "toy-nan": "failed", "toy-missing-dep": "skipped", "toy-normals": "skipped",
 }
 
@@ -45,13 +45,15 @@ def fault_run(discovered, tmp_path_factory):
 
 def test_every_fault_gets_its_status(fault_run):
     _, cells, counts, rows = fault_run
-    assert len(rows) == len(cells) == 20
+    assert len(rows) == len(cells) == 24
     for row in rows:
         assert row["status"] == EXPECTED[row["method_label"]], (row["method_label"], row["error"])
-    assert counts == {"ok": 8, "failed": 6, "timeout": 2, "skipped": 4}
+    assert counts == {"ok": 8, "failed": 10, "timeout": 2, "skipped": 4}
     by = {r["method_label"]: r for r in rows}
     assert "RuntimeError: toy-raise always fails" in by["toy-raise"]["error"] and "Traceback" in by["toy-raise"]["error"]
-    assert "SIGABRT" in by["toy-abort"]["error"]
+    assert "died with SIGABRT" in by["toy-abort"]["error"]
+    assert "died with SIGSEGV" in by["toy-segv"]["error"]
+    assert "died with SIGKILL (out of memory?)" in by["toy-oom"]["error"]
     assert "time limit of 1.5 s" in by["toy-hang"]["error"]
     assert "returned NaN in metric column 'toy_abs'" in by["toy-nan"]["error"]
     assert "shapeuq_no_such_module_xyz" in by["toy-missing-dep"]["error"]

@@ -13,7 +13,7 @@ def test_toy_suite_expands_to_grid(discovered):
     suite = load_suite(str(TOY_SUITE))
     labels = {c.method_label for c in suite.cells}
     assert "toy-mean-sweep[jitter=0.0]" in labels and "toy-mean-sweep[jitter=1.0]" in labels
-    assert len(suite.cells) == 10 * 2  # 10 method variants x 2 test shapes x 1 scenario x 1 repetition
+    assert len(suite.cells) == 12 * 2  # 12 method variants x 2 test shapes x 1 scenario x 1 repetition
     sweep = [c for c in suite.cells if c.method_label == "toy-mean-sweep[jitter=1.0]"][0]
     assert sweep.params == {"jitter": 1.0, "sleep_s": 0.0}
     assert sweep.scenario_params == {"n": 6, "sigma": 0.5}

@@ -1,13 +1,15 @@
 """Test-only pieces for the harness tests (never part of the shipped registry).
 
 A tiny dataset of octahedra, a point scenario, one metric function, one experiment, and
-methods that succeed, raise, hang, abort, return NaN, sleep, miss a dependency or need normals.
+methods that succeed, raise, hang, abort, segfault, get SIGKILLed, return NaN, sleep, miss a dependency or need normals.
 Imported by name (`--plugin shapeuq_testplugin`); tests/runners/conftest.py puts it on the path.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
+import signal
 import time
 from dataclasses import dataclass
 
@@ -115,6 +117,18 @@ class ToyHang(ToyMean):
 class ToyAbort(ToyMean):
     def fit(self, observation, context):
         os.abort()
+
+
+@method("toy-segv")
+class ToySegv(ToyMean):
+    def fit(self, observation, context):
+        ctypes.string_at(0)  # reads address 0: SIGSEGV
+
+
+@method("toy-oom")
+class ToyOOM(ToyMean):
+    def fit(self, observation, context):
+        os.kill(os.getpid(), signal.SIGKILL)  # what the kernel's OOM killer does
 
 
 @method("toy-nan")
