@@ -44,6 +44,30 @@ def ledoit_wolf(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return mean, weight * mu * np.eye(d) + (1 - weight) * s, weight
 
 
+def largest_interior(vol: np.ndarray, name: str, bounds: np.ndarray) -> np.ndarray:
+    """The grid with every interior region but the largest made exterior.
+
+    A surface of the heart is one closed sheet; small negative blobs elsewhere (the network's
+    extrapolation far from the training data) are dropped. If the largest region reaches the box
+    boundary the level set is open there, which is an error.
+    """
+    from scipy import ndimage
+
+    labels, n = ndimage.label(vol < 0)
+    sizes = np.bincount(labels.ravel())[1:]
+    main = int(np.argmax(sizes)) + 1
+    inside = labels == main
+    border = [inside[0], inside[-1], inside[:, 0], inside[:, -1], inside[:, :, 0], inside[:, :, -1]]
+    if any(b.any() for b in border):
+        raise ValueError(f"the {name} level set is open: it reaches the boundary of the box "
+                         f"{bounds.tolist()}; pass larger bounds (or the latent code is implausible)")
+    if n == 1:
+        return vol
+    out = vol.copy()
+    out[(labels > 0) & ~inside] = np.abs(vol).max()
+    return out
+
+
 class Atlas:
     """A trained DeepSDF atlas of the four surfaces, with a millimetre API (see module doc)."""
 
@@ -140,7 +164,10 @@ class Atlas:
 
     def mesh(self, z: np.ndarray, surface: int | str, resolution: int = 128,
              bounds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(verts_mm (V, 3), faces (F, 3)) of the zero level set of one surface (marching cubes)."""
+        """(verts_mm (V, 3), faces (F, 3)) of the zero level set of one surface (marching cubes).
+
+        Only the largest interior region is meshed (see `largest_interior`).
+        """
         from skimage.measure import marching_cubes
 
         s = surface_index(surface)
@@ -151,10 +178,7 @@ class Atlas:
             raise ValueError(f"the {name} level set is empty in the box {bounds.tolist()} (SDF range "
                              f"{vol.min():.2f}..{vol.max():.2f} mm); the latent code is far from the atlas "
                              "or the box misses the heart: check z or pass larger bounds")
-        faces_of_box = [vol[0], vol[-1], vol[:, 0], vol[:, -1], vol[:, :, 0], vol[:, :, -1]]
-        if min(float(f.min()) for f in faces_of_box) <= 0:
-            raise ValueError(f"the {name} level set is open: it reaches the boundary of the box "
-                             f"{bounds.tolist()}; pass larger bounds (or the latent code is implausible)")
+        vol = largest_interior(vol, name, bounds)
         spacing = (bounds[1] - bounds[0]) / (vol.shape[0] - 1)
         verts, faces, _, _ = marching_cubes(vol, level=0.0, spacing=tuple(spacing))
         return verts + bounds[0], faces.astype(np.int64)

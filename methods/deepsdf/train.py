@@ -1,7 +1,9 @@
 """Train the DeepSDF atlas on the cohort's training shapes with the paper's loss (1) + (2).
 
 J = (1/B) sum_i [ (1/(4 K_i)) sum_k ||S(x_k, z_i) - s_k||^2 + ||z_i||^2 / sigma^2 ] + alpha prod softplus(c)
-in normalised units (x_norm = (x - center)/scale, s_norm = s/scale), Adam, one latent per shape, and
+with the network on normalised coordinates (x_norm = (x - center)/scale) and the SDF residuals in
+mm (sdf_mm = scale * output), the units in which the paper's alpha and sigma balance the terms
+(in normalised units alpha's term would dominate the fit); Adam, one latent per shape, and
 the paper's schedule (lr x 0.2 after 90% and 97.5% of the epochs). Snapshots every few epochs make
 an interrupted run resumable. `python -m shapeuq.methods.deepsdf.train --profile tiny|default|paper`.
 """
@@ -65,8 +67,8 @@ PROFILES: dict[str, TrainConfig] = {
     "tiny": TrainConfig(epochs=60, points_per_step=512, max_shapes=8, samples_near=1792, samples_uniform=256,
                         latent_dim=16, hidden=64, n_layers=3, lr=0.005, lr_latent=0.01, snapshot_every=1000),
     # the shipped atlas: the paper's architecture, sized for ~40 min on a shared 2-core machine
-    "default": TrainConfig(epochs=70, points_per_step=256, samples_near=3584, samples_uniform=512,
-                           snapshot_every=5),
+    "default": TrainConfig(epochs=36, points_per_step=256, shapes_per_step=20, samples_near=3584,
+                           samples_uniform=512, snapshot_every=5),
     # the paper: 2000 epochs on every training sample
     "paper": TrainConfig(epochs=2000, points_per_shape=0, points_per_step=2048, snapshot_every=20),
 }
@@ -80,12 +82,15 @@ def normalisation(samples: list[dict[str, np.ndarray]], margin: float) -> tuple[
 
 
 def atlas_loss(net: SDFNet, x: torch.Tensor, s: torch.Tensor, z: torch.Tensor, latent_reg: float,
-               alpha: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """J of (1)+(2) on a batch: x (B, K, 3), s (B, K, 4) normalised, z (B, D) the shapes' latents."""
+               alpha: float, sdf_scale: float = 1.0) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """J of (1)+(2) on a batch: x (B, K, 3), s (B, K, 4) normalised, z (B, D) the shapes' latents.
+
+    Residuals are multiplied by `sdf_scale` (the atlas scale: residuals in mm) before squaring.
+    """
     b, k, _ = x.shape
     zz = z[:, None, :].expand(b, k, z.shape[1]).reshape(b * k, -1)
     pred = net.forward_pairs(x.reshape(b * k, 3), zz).reshape(b, k, -1)
-    data = ((pred - s) ** 2).mean(dim=(1, 2)).mean()
+    data = (((pred - s) * sdf_scale) ** 2).mean(dim=(1, 2)).mean()
     latent = latent_reg * (z**2).sum(dim=1).mean()
     lip = alpha * net.lipschitz_product()
     return data + latent + lip, {"data": data, "latent": latent, "lipschitz": lip}
@@ -191,7 +196,7 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
                 shp = torch.from_numpy(order[j:j + per_step])
                 x = torch.gather(x_all[shp], 1, idx_pts[shp, :, None].expand(-1, -1, 3))
                 s = torch.gather(s_all[shp], 1, idx_pts[shp, :, None].expand(-1, -1, 4))
-                loss, parts = atlas_loss(net, x, s, latents[shp], config.latent_reg, config.alpha)
+                loss, parts = atlas_loss(net, x, s, latents[shp], config.latent_reg, config.alpha, scale)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -200,7 +205,7 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
                     sums[k] += float(v.detach())
                 steps += 1
         terms = {k: v / steps for k, v in sums.items()}
-        terms["data_rmse_mm"] = math.sqrt(terms["data"]) * scale
+        terms["data_rmse_mm"] = math.sqrt(terms["data"])
         history.append([epoch + 1, terms["total"], terms["data"]])
         bar.set_postfix(loss=f"{terms['total']:.3g}", rmse_mm=f"{terms['data_rmse_mm']:.3f}")
         if (epoch + 1) % config.snapshot_every == 0 and epoch + 1 < config.epochs:

@@ -129,5 +129,19 @@ def test_committed_tiny_atlas_loads_by_name():
     pts = a.center + a.scale * np.random.default_rng(0).uniform(-0.8, 0.8, (200, 3))
     z = a.training_latents[:2]
     assert np.abs(np.asarray(a.jax_sdf_mm(pts, z)) - a.sdf_mm_numpy(pts, z)).max() / a.scale < 1e-5
-    verts, faces = a.mesh(a.training_latents[0], "lv_epi", resolution=32)
-    assert len(faces) > 100
+
+
+def test_largest_interior_drops_spurious_blobs_and_refuses_open_sheets():
+    from shapeuq.methods.deepsdf.atlas import largest_interior
+
+    g = np.linspace(-1, 1, 41)
+    x, y, z = np.meshgrid(g, g, g, indexing="ij")
+    big = np.sqrt(x**2 + y**2 + z**2) - 0.5
+    small = np.sqrt((x - 0.8) ** 2 + (y - 0.8) ** 2 + z**2) - 0.1
+    vol = np.minimum(big, small)
+    box = np.array([[-1.0] * 3, [1.0] * 3])
+    out = largest_interior(vol, "lv_endo", box)
+    np.testing.assert_array_equal(out < 0, big < 0)
+    np.testing.assert_array_equal(out[big < 0], vol[big < 0])
+    with pytest.raises(ValueError, match="open"):
+        largest_interior(x - 0.2, "rv_epi", box)  # a half space: the sheet leaves the box

@@ -63,13 +63,13 @@ def test_loss_matches_hand_computation():
     x = torch.randn(2, 3, 3, generator=gen)
     s = torch.randn(2, 3, 4, generator=gen)
     z = torch.randn(2, 2, generator=gen)
-    reg, alpha = 0.7, 0.01
-    loss, parts = atlas_loss(net, x, s, z, reg, alpha)
+    reg, alpha, scale = 0.7, 0.01, 3.0
+    loss, parts = atlas_loss(net, x, s, z, reg, alpha, sdf_scale=scale)
     params = [(w.astype(np.float64), b.astype(np.float64)) for w, b in net.effective_params()]
     total = 0.0
     for i in range(2):  # (1): mean over shapes of mean over points and surfaces + ||z_i||^2 / sigma^2
         pred = _numpy_forward(params, x[i].numpy(), np.repeat(z[i].numpy()[None], 3, axis=0))
-        total += np.sum((pred - s[i].numpy()) ** 2) / (4 * 3) + reg * np.sum(z[i].numpy() ** 2)
+        total += np.sum((scale * (pred - s[i].numpy())) ** 2) / (4 * 3) + reg * np.sum(z[i].numpy() ** 2)
     total /= 2
     total += alpha * np.prod([softplus(layer.c.item()) for layer in net.layers])  # (2)
     assert loss.item() == pytest.approx(total, rel=1e-5)
