@@ -6,7 +6,7 @@ allowed values)::
     name = "smoke"            description = "..."     seed = 0     atlas = "default"
     [defaults]                # timeout_s, repetitions, dataset, shapes (list of ids or a split)
     [experiments.<experiment>]            # optional shapes, repetitions, timeout_s, dataset
-    [[experiments.<experiment>.methods]]  # method, label, params = {...}, sweep = {param = [...]}
+    [[experiments.<experiment>.methods]]  # method, label, params = {...}, sweep = {param = [...]}, timeout_s
     [[experiments.<experiment>.scenarios]]# scenario, label, params = {...}, sweep = {...}
 
 A cell is (experiment, method + params, shape, scenario + params, repetition); its key is a
@@ -40,7 +40,7 @@ SPLITS = ("train", "test", "all")
 TOP_KEYS = ("name", "description", "seed", "atlas", "defaults", "experiments")
 DEFAULT_KEYS = ("timeout_s", "repetitions", "dataset", "shapes")
 EXPERIMENT_KEYS = ("shapes", "repetitions", "timeout_s", "dataset", "methods", "scenarios")
-ENTRY_KEYS = {"methods": ("method", "label", "params", "sweep"),
+ENTRY_KEYS = {"methods": ("method", "label", "params", "sweep", "timeout_s"),
               "scenarios": ("scenario", "label", "params", "sweep")}
 
 
@@ -328,7 +328,7 @@ def load_suite(name_or_path: str) -> Suite:
         dataset = core.DATASETS.get(ds_name)
         shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
 
-        methods: list[tuple[str, str, Any]] = []
+        methods: list[tuple[str, str, Any, float]] = []
         for i, entry in enumerate(table.get("methods", [])):
             ewhere = f"{where}.methods[{i}]"
             check.keys(entry, ENTRY_KEYS["methods"], ewhere)
@@ -336,12 +336,13 @@ def load_suite(name_or_path: str) -> Suite:
                 raise check.fail(ewhere, "needs a 'method' key")
             mname = check.name(entry["method"], core.METHODS, f"{ewhere}.method")
             cls = core.METHODS.get(mname)
+            m_timeout = check.positive(entry.get("timeout_s", timeout_s), f"{ewhere}.timeout_s")
             for label, values in _variants(entry, "methods", check, ewhere):
                 try:
                     params = cls.make_params(values, where=f"{path}: {ewhere}.params")
                 except (ValueError, TypeError) as exc:
                     raise SuiteError(str(exc)) from None
-                methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params)))))
+                methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params))), m_timeout))
         scenarios: list[tuple[str, str, dict]] = []
         for i, entry in enumerate(table.get("scenarios", [])):
             ewhere = f"{where}.scenarios[{i}]"
@@ -355,14 +356,14 @@ def load_suite(name_or_path: str) -> Suite:
         for kind, items in (("method", methods), ("scenario", scenarios)):
             if not items:
                 raise check.fail(where, f"lists no {kind}s; add [[experiments.{exp_name}.{kind}s]] entries")
-            labels = [label for _, label, _ in items]
+            labels = [item[1] for item in items]
             dup = sorted({lab for lab in labels if labels.count(lab) > 1})
             if dup:
                 raise check.fail(where, f"{kind} label(s) {', '.join(dup)} used twice; give each entry a distinct 'label'")
 
         base_modules = [discovery.origin("experiments", exp_name), discovery.origin("datasets", ds_name)]
         base_modules += [discovery.origin("metrics", m) for m in metric_names]
-        for mname, mlabel, mparams in methods:
+        for mname, mlabel, mparams, m_timeout in methods:
             cls = core.METHODS.get(mname)
             unavailable = discovery.method_unavailable(mname)
             for sname, slabel, sparams in scenarios:
@@ -375,7 +376,7 @@ def load_suite(name_or_path: str) -> Suite:
                             params=mparams, method_version=str(cls.version), dataset=ds_name,
                             shape=shape, scenario=sname, scenario_label=slabel,
                             scenario_params=sparams, repetition=rep, seed=seed, atlas=atlas,
-                            timeout_s=timeout_s, metrics=tuple(metric_names),
+                            timeout_s=m_timeout, metrics=tuple(metric_names),
                             metric_options=options, modules=modules, reference=bool(cls.reference),
                             unavailable=unavailable,
                         ).with_key())

@@ -63,7 +63,7 @@ def test_top_level_errors(discovered, tmp_path, old, new, message):
     ('method = "toy-mean"\nparams = { jiter = 1 }', "unknown parameter(s) jiter for method 'toy-mean'; allowed: jitter, sleep_s"),
     ('method = "toy-mean"\nparams = { jitter = "big" }', "parameter 'jitter' of 'toy-mean' must be a number"),
     ('method = "toy-mean"\nsweep = { jitter = 1 }', "sweep.jitter: must be a non-empty list"),
-    ('method = "toy-mean"\ncolour = "red"', "unknown key(s) colour; allowed: method, label, params, sweep"),
+    ('method = "toy-mean"\ncolour = "red"', "unknown key(s) colour; allowed: method, label, params, sweep, timeout_s"),
     ('label = "x"', "needs a 'method' key"),
 ])
 def test_method_entry_errors(discovered, tmp_path, entry, message):
@@ -72,6 +72,13 @@ def test_method_entry_errors(discovered, tmp_path, entry, message):
         load_suite(str(path))
     assert message in str(err.value)
     assert str(path) in str(err.value) and "[experiments.toy].methods[0]" in str(err.value)
+
+
+def test_per_method_timeout_overrides_the_experiment(discovered, tmp_path):
+    suite = load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"\ntimeout_s = 30', 'method = "toy-truth"'])))
+    assert {c.method: c.timeout_s for c in suite.cells} == {"toy-mean": 30.0, "toy-truth": 4.0}
+    with pytest.raises(SuiteError, match=r"methods\[0\].timeout_s: must be a positive number"):
+        load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"\ntimeout_s = 0'])))
 
 
 def test_duplicate_labels_and_empty_experiment(discovered, tmp_path):
