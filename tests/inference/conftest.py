@@ -6,8 +6,17 @@ meshing), so that the samplers are tested without a trained network.
 
 from __future__ import annotations
 
+import os
+
+# One thread, as the harness pins each cell: on a shared 2-core machine multi-threaded torch and
+# XLA spin-wait and run 10x slower. The XLA flag only acts if jax is not imported yet.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
 import numpy as np
 import pytest
+import torch
+
+torch.set_num_threads(1)
 
 from shapeuq.core.types import Observation
 

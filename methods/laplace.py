@@ -1,0 +1,163 @@
+"""Multimodal Laplace approximation of the latent posterior (11), as in the paper.
+
+M MAPs (Adam, `deepsdf.map_method.fit_map`) from different initialisations; at each the Hessian
+of the potential (torch.func.hessian) is the precision of one Gaussian. A Hessian that is not
+positive definite (a saddle or a flat direction of the network) is repaired by raising each
+eigenvalue to at least the smallest eigenvalue of the prior precision: the curvature the prior
+alone guarantees. Samples come from the equal-weight mixture (the paper) or, with
+weights="evidence" (beyond the paper), from the mixture weighted by each component's Laplace
+evidence exp(-U(z_m)) det(H_m)^(-1/2).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from shapeuq.core.registry import method
+from shapeuq.core.types import Context, Method, Observation
+from shapeuq.methods.deepsdf.posterior import LIKELIHOODS, PRIORS, TorchPosterior, prior_factor
+
+WEIGHTS = ("equal", "evidence")
+
+
+@dataclass
+class LaplaceComponents:
+    """One Gaussian per MAP: means (M, D), eigen-decomposed precisions, log evidences (M,)."""
+
+    means: np.ndarray
+    eigvals: np.ndarray  # (M, D) repaired precision eigenvalues (> 0)
+    eigvecs: np.ndarray  # (M, D, D)
+    values: np.ndarray  # (M,) potential at each MAP
+    n_repaired: int  # Hessians that were not positive definite
+
+    @property
+    def covariances(self) -> np.ndarray:
+        """(M, D, D) covariance of each component, V diag(1/lambda) V^T."""
+        return np.einsum("mij,mj,mkj->mik", self.eigvecs, 1.0 / self.eigvals, self.eigvecs)
+
+    @property
+    def log_evidence(self) -> np.ndarray:
+        """log of exp(-U(z_m)) (2 pi)^(D/2) det(H_m)^(-1/2), per component."""
+        d = self.means.shape[1]
+        return -self.values + 0.5 * d * np.log(2 * np.pi) - 0.5 * np.log(self.eigvals).sum(1)
+
+    def weights(self, kind: str = "equal") -> np.ndarray:
+        if kind not in WEIGHTS:
+            raise ValueError(f"weights must be one of {WEIGHTS}, got {kind!r}")
+        m = len(self.means)
+        if kind == "equal":
+            return np.full(m, 1.0 / m)
+        le = self.log_evidence
+        w = np.exp(le - le.max())
+        return w / w.sum()
+
+    def sample(self, n: int, rng: np.random.Generator, weights: str = "equal") -> np.ndarray:
+        """n draws (n, D) float64 from the mixture."""
+        comp = rng.choice(len(self.means), size=n, p=self.weights(weights))
+        eps = rng.standard_normal((n, self.means.shape[1])) / np.sqrt(self.eigvals[comp])
+        return self.means[comp] + np.einsum("nij,nj->ni", self.eigvecs[comp], eps)
+
+
+def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray) -> LaplaceComponents:
+    """Hessians of the potential at the MAPs (M, D), repaired to be positive definite (see module doc)."""
+    import torch
+    from torch.func import hessian
+
+    _, w = prior_factor(posterior.atlas, posterior.prior, posterior.sigma)
+    floor = float(np.linalg.eigvalsh(w.T @ w).min())
+    z = torch.as_tensor(np.asarray(z_maps), dtype=torch.float32)
+    hess = hessian(lambda zz: posterior.potential(zz))
+    vals, vecs, pots, repaired = [], [], [], 0
+    for zm in z:
+        h = hess(zm).detach().numpy().astype(np.float64)
+        lam, v = np.linalg.eigh(0.5 * (h + h.T))
+        repaired += int(lam.min() < floor)
+        vals.append(np.maximum(lam, floor))
+        vecs.append(v)
+        with torch.no_grad():
+            pots.append(float(posterior.potential(zm)))
+    return LaplaceComponents(np.asarray(z_maps, dtype=np.float64), np.stack(vals), np.stack(vecs),
+                             np.asarray(pots), repaired)
+
+
+@dataclass(frozen=True)
+class LaplaceParams:
+    """n_maps Adam MAPs (map_steps, map_lr) from `init` draws ("data" or "prior"); `samples` draws
+    from the mixture; weights "equal" (paper) or "evidence"; the posterior's zeta2 (mm^2), prior,
+    sigma and likelihood; n_predictive draws feed the predictive."""
+
+    n_maps: int = 20
+    map_steps: int = 300
+    map_lr: float = 0.05
+    init: str = "data"
+    samples: int = 500
+    weights: str = "equal"
+    zeta2: float = 1.0
+    prior: str = "paper"
+    sigma: float | None = None
+    likelihood: str = "mean"
+    n_predictive: int = 200
+
+    def validate(self) -> None:
+        if self.n_maps < 1 or self.samples < 1 or self.map_steps < 1 or self.n_predictive < 1:
+            raise ValueError("n_maps, samples, map_steps and n_predictive must be >= 1")
+        if self.init not in ("data", "prior"):
+            raise ValueError(f"init must be 'data' or 'prior', got {self.init!r}")
+        if self.weights not in WEIGHTS:
+            raise ValueError(f"weights must be one of {WEIGHTS}, got {self.weights!r}")
+        if self.prior not in PRIORS or self.likelihood not in LIKELIHOODS:
+            raise ValueError(f"prior must be one of {PRIORS} and likelihood one of {LIKELIHOODS}")
+        if not self.zeta2 > 0:
+            raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
+
+
+@method("laplace")
+class Laplace(Method):
+    """Multimodal Laplace approximation of the DeepSDF latent posterior (needs the atlas; no normals).
+
+    Returns iid mixture draws as `latent_samples` (1, samples, D), the MAPs, their potentials and
+    mixture weights; the predictive is the atlas SDF over the draws, the mesh that of the best MAP.
+    Cost: n_maps x map_steps batched gradient evaluations, plus n_maps Hessians (counted as D
+    gradient evaluations each) and D x D eigendecompositions.
+    """
+
+    Params = LaplaceParams
+    needs = frozenset({"atlas"})
+    requires = ("torch",)
+
+    def fit(self, observation: Observation, context: Context):
+        import torch
+
+        from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
+        from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
+        from shapeuq.methods.mcmc_common import thin_pooled
+
+        self.check(observation, context)
+        p = self.params
+        atlas = context.atlas
+        rng = context.rng(0x1A9)
+        post = TorchPosterior(atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma, likelihood=p.likelihood)
+        t0 = time.perf_counter()
+        z0 = initial_codes(atlas, p.n_maps, rng, kind=p.init, prior=p.prior, sigma=p.sigma)
+        _, all_z, _ = fit_map(post, torch.as_tensor(z0), p.map_steps, p.map_lr)
+        t1 = time.perf_counter()
+        map_evals = post.n_evals
+        comps = laplace_components(post, all_z.numpy())
+        t2 = time.perf_counter()
+        draws = comps.sample(p.samples, rng, p.weights).astype(np.float32)
+        w = comps.weights(p.weights)
+        best = int(np.argmin(comps.values))
+        diagnostics = {
+            "grad_evals": int(map_evals + p.n_maps * atlas.latent_dim),
+            "map_s": t1 - t0, "hessian_s": t2 - t1, "warmup_s": t2 - t0, "sampling_s": time.perf_counter() - t2,
+            "n_repaired_hessians": comps.n_repaired,
+            "weights_ess": float(1.0 / np.sum(w * w)),
+            "map_potential_min": float(comps.values.min()), "map_potential_max": float(comps.values.max()),
+        }
+        artifacts = {"latent_samples": draws[None], "map_latents": comps.means.astype(np.float32),
+                     "map_potentials": comps.values, "mixture_weights": w}
+        return LatentReconstruction(atlas, thin_pooled(draws[None], p.n_predictive), z_mesh=comps.means[best],
+                                    diagnostics=diagnostics, artifacts=artifacts)

@@ -1,0 +1,199 @@
+"""What the Pyro and NumPyro samplers share: parameters, results, initialisation, reconstruction.
+
+Both engines sample the same potential (half of eq. 11, `methods.deepsdf.posterior`) over a flat
+vector theta = z (D,) or, with noise inference, theta = (z, u) with zeta^2 = 10 sigmoid(u).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core.types import Context, Method, Observation
+from shapeuq.methods.deepsdf.posterior import (LIKELIHOODS, PRIORS, TorchPosterior, zeta2_from_unconstrained,
+                                               zeta2_to_unconstrained)
+
+INITS = ("prior", "data", "map")
+
+
+@dataclass(frozen=True)
+class MCMCParams:
+    """The paper's HMC/NUTS settings (initial step 1, dual averaging, diagonal Welford mass matrix,
+    target acceptance 0.8), with chains/warm-up/samples scaled down from the paper's 20 x (100 + 500)
+    so that a cell runs in well under a minute on one core.
+
+    init: chain starting points, "prior" or "data" draws, or "map" (see `initial_points`).
+    zeta2: the noise variance in mm^2 (fixed unless infer_noise; then its initial value).
+    n_predictive: posterior draws (thinned evenly over the pooled chains) used by the predictive.
+    """
+
+    chains: int = 4
+    warmup: int = 100
+    samples: int = 100
+    init: str = "prior"
+    zeta2: float = 1.0
+    infer_noise: bool = False
+    prior: str = "paper"
+    sigma: float | None = None
+    likelihood: str = "mean"
+    target_accept: float = 0.8
+    step_size: float = 1.0
+    n_predictive: int = 200
+    map_steps: int = 200
+    map_lr: float = 0.05
+
+    def validate(self) -> None:
+        if self.chains < 1 or self.warmup < 0 or self.samples < 1:
+            raise ValueError("chains and samples must be >= 1 and warmup >= 0")
+        if self.init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
+        if self.prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
+        if self.likelihood not in LIKELIHOODS:
+            raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {self.likelihood!r}")
+        if not self.zeta2 > 0:
+            raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
+        if self.infer_noise:
+            zeta2_to_unconstrained(self.zeta2)
+        if not 0 < self.target_accept < 1:
+            raise ValueError(f"target_accept must lie in (0, 1), got {self.target_accept}")
+        if self.n_predictive < 1:
+            raise ValueError("n_predictive must be >= 1")
+
+
+@dataclass(frozen=True)
+class HMCParams(MCMCParams):
+    """HMC: a fixed trajectory length; steps = length / step size.
+
+    The default is pi/2, not the engines' 2 pi: after mass-matrix adaptation the target is close
+    to a unit Gaussian, whose Hamiltonian flow has period 2 pi, so 2 pi returns every chain to
+    its start (measured: bulk ESS of 16 of 1600 draws in some directions); pi/2 is a quarter period.
+    """
+
+    trajectory_length: float = math.pi / 2
+
+
+@dataclass(frozen=True)
+class NUTSParams(MCMCParams):
+    """NUTS with multinomial sampling; trees of at most 2^max_tree_depth - 1 leapfrog steps."""
+
+    max_tree_depth: int = 10
+
+
+@dataclass
+class SamplerResult:
+    """Draws (chains, draws, P) float32 in the sampler's coordinates and the run's diagnostics."""
+
+    samples: np.ndarray
+    grad_evals: int
+    warmup_s: float
+    sampling_s: float
+    accept_rate: float
+    divergences: int
+    step_size: float
+    num_steps: np.ndarray  # (chains, draws) leapfrog steps per sampling iteration
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def tree_depth_mean(self) -> float:
+        """Mean NUTS tree depth: a tree of n leapfrog steps has depth ceil(log2(n + 1))."""
+        return float(np.mean(np.ceil(np.log2(self.num_steps.astype(np.float64) + 1.0))))
+
+    def diagnostics(self) -> dict[str, float]:
+        return {
+            "grad_evals": int(self.grad_evals),
+            "warmup_s": float(self.warmup_s),
+            "sampling_s": float(self.sampling_s),
+            "accept_rate": float(self.accept_rate),
+            "divergences": int(self.divergences),
+            "step_size": float(self.step_size),
+            "tree_depth_mean": self.tree_depth_mean,
+            "num_steps_mean": float(np.mean(self.num_steps)),
+        }
+
+
+def initial_points(posterior: TorchPosterior, params: MCMCParams, rng: np.random.Generator) -> np.ndarray:
+    """Chain starting points (chains, P) float32.
+
+    "prior": draws from the posterior's prior; "data": draws from the data prior (the training
+    latents' mean and shrunk covariance); "map": Adam MAPs (`map_steps`, `map_lr`) started at data
+    draws. With noise inference the last coordinate is the unconstrained u of `params.zeta2`.
+    """
+    from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
+
+    atlas = posterior.atlas
+    kind = "prior" if params.init == "prior" else "data"
+    z0 = initial_codes(atlas, params.chains, rng, kind=kind, prior=params.prior, sigma=params.sigma)
+    if params.init == "map":
+        import torch
+
+        _, all_z, _ = fit_map(posterior, torch.as_tensor(z0), params.map_steps, params.map_lr)
+        z0 = all_z.numpy()
+    if params.infer_noise:
+        z0 = np.concatenate([z0, np.full((params.chains, 1), zeta2_to_unconstrained(params.zeta2))], axis=1)
+    return z0.astype(np.float32)
+
+
+def split_noise(samples: np.ndarray, infer_noise: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """(latent draws (C, N, D), zeta^2 draws (C, N) or None) from sampler draws (C, N, P)."""
+    if not infer_noise:
+        return samples.astype(np.float32), None
+    return samples[..., :-1].astype(np.float32), zeta2_from_unconstrained(samples[..., -1]).astype(np.float32)
+
+
+def thin_pooled(latents: np.ndarray, n: int) -> np.ndarray:
+    """At most n draws (n, D), evenly spaced over the pooled chains (bounds the predictive's cost)."""
+    pooled = latents.reshape(-1, latents.shape[-1])
+    if len(pooled) <= n:
+        return pooled
+    return pooled[np.linspace(0, len(pooled) - 1, n).round().astype(int)]
+
+
+class SampledLatentMethod(Method):
+    """Base of the MCMC methods: build the posterior, start the chains, sample, wrap the draws.
+
+    Subclasses implement `sample(posterior, init (chains, P), seed) -> SamplerResult`.
+    """
+
+    needs = frozenset({"atlas"})
+
+    @abc.abstractmethod
+    def sample(self, posterior: TorchPosterior, init: np.ndarray, seed: int) -> SamplerResult:
+        """Run the chains from `init` (chains, P) and return their draws and diagnostics."""
+
+    def fit(self, observation: Observation, context: Context):
+        self.check(observation, context)
+        p = self.params
+        posterior = TorchPosterior(context.atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma,
+                                   likelihood=p.likelihood)
+        rng = context.rng(0x5A4D)
+        t0 = time.perf_counter()
+        init = initial_points(posterior, p, rng)
+        init_s = time.perf_counter() - t0
+        init_evals = posterior.n_evals
+        result = self.sample(posterior, init, int(rng.integers(2**31 - 1)))
+        return latent_reconstruction(context.atlas, observation, result, p, init_evals, init_s)
+
+
+def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerResult, params: MCMCParams,
+                          init_evals: int = 0, init_s: float = 0.0):
+    """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts."""
+    from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
+
+    latents, zeta2 = split_noise(result.samples, params.infer_noise)
+    diagnostics = result.diagnostics()
+    diagnostics["grad_evals"] += int(init_evals)
+    diagnostics["warmup_s"] += init_s
+    artifacts = {"latent_samples": latents}
+    if zeta2 is not None:
+        artifacts["zeta2_samples"] = zeta2
+        diagnostics["zeta2_mean"] = float(zeta2.mean())
+        diagnostics["zeta2_std"] = float(zeta2.std(ddof=1)) if zeta2.size > 1 else 0.0
+    return LatentReconstruction(atlas, thin_pooled(latents, params.n_predictive),
+                                z_mesh=latents.reshape(-1, latents.shape[-1]).mean(0),
+                                diagnostics=diagnostics, artifacts=artifacts)
