@@ -24,13 +24,13 @@ import numpy as np
 
 from shapeuq.datasets import meshcheck
 
-GENERATOR_VERSION = "bv-3"
+GENERATOR_VERSION = "bv-4"
 GRID_MM = 0.9
 MAX_SIMPLIFY_ERROR_MM = 0.05
 
 # Population distributions: (mean, sd, low, high) of a clipped normal, in mm or degrees.
 PARAM_DISTRIBUTIONS: dict[str, tuple[float, float, float, float]] = {
-    "lv_radius": (26.0, 1.0, 24.0, 27.5),        # LV cavity semi-axis across the long axis
+    "lv_radius": (25.8, 1.0, 24.0, 27.0),        # LV cavity semi-axis across the long axis
     "lv_aspect": (1.0, 0.03, 0.94, 1.06),        # ratio of the two transverse cavity semi-axes
     "lv_half_length": (67.0, 3.0, 61.0, 73.0),   # equator-to-apex cavity semi-axis
     "lv_shape": (2.6, 0.2, 2.2, 3.0),           # superellipsoid exponent along the axis (2 = ellipsoid)
@@ -49,7 +49,7 @@ PARAM_DISTRIBUTIONS: dict[str, tuple[float, float, float, float]] = {
 }
 
 # Acceptance ranges (rejection sampling) checked on a coarse voxelisation before meshing.
-ACCEPT = {"lv_volume_ml": (108.0, 205.0), "rv_volume_ml": (108.0, 205.0), "lv_length_mm": (82.0, 98.0)}
+ACCEPT = {"lv_volume_ml": (108.0, 205.0), "rv_volume_ml": (108.0, 205.0), "lv_length_mm": (82.0, 96.0)}
 
 _N_MODES = 10
 _SMOOTH_CAP = 3.0

@@ -57,3 +57,24 @@ def measure(shape: Shape, seed: int = 0) -> dict[str, float]:
     d = np.abs(shape.sdf(p[free], 3))
     out["rv_wall_mm"] = float(d[d > 0.5].mean())
     return {k: float(v) for k, v in out.items()}
+
+
+def cohort_statistics(seed: int = 0) -> "pandas.DataFrame":  # noqa: F821
+    """One row of `measure` per heart of the cohort (train and test), indexed by id."""
+    import pandas as pd
+
+    from shapeuq.datasets.cohort import get_shape, shape_ids
+
+    rows = {i: measure(get_shape(i, seed)) for i in shape_ids("all", seed)}
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def markdown_table(df) -> str:
+    """Mean and SD (and min-max) per measurement, next to the anatomical range it should match."""
+    lines = ["| measurement | unit | mean | SD | min | max | target range |", "|---|---|---:|---:|---:|---:|---|"]
+    for key, (label, unit, rng) in MEASURES.items():
+        col = df[key]
+        target = f"{rng[0]:g}-{rng[1]:g}" if rng else "-"
+        lines.append(f"| {label} | {unit} | {col.mean():.1f} | {col.std(ddof=1):.1f} | {col.min():.1f} | "
+                     f"{col.max():.1f} | {target} |")
+    return "\n".join(lines)
