@@ -35,7 +35,7 @@ class MCMCParams:
     chains: int = 4
     warmup: int = 100
     samples: int = 100
-    init: str = "prior"
+    init: str = "data"
     zeta2: float = 1.0
     infer_noise: bool = False
     prior: str = "paper"

@@ -3,7 +3,6 @@ zeta^2 on the linear atlas (computed by 1-D quadrature of the Gaussian marginal 
 
 import numpy as np
 import pytest
-from scipy.stats import multivariate_normal
 
 from shapeuq.core.types import Context
 from shapeuq.methods.mcmc_numpyro import NUTSNumPyro
@@ -11,18 +10,38 @@ from shapeuq.methods.mcmc_pyro import NUTSPyro
 
 
 def exact_zeta2_posterior(atlas, obs):
-    """(mean, std) of zeta^2 | Y under the "sum" likelihood and the paper prior, by quadrature on (0, 10)."""
+    """(mean, std) of zeta^2 | Y under the "sum" likelihood and the paper prior, by quadrature on (0, 10).
+
+    Y ~ N(A mu + b, A Sigma A^T + zeta^2 I); one eigendecomposition of A Sigma A^T serves every zeta^2.
+    """
     a, b = atlas.design(obs.points)
     rows = a[np.arange(len(obs)), obs.surface]
     off = b[np.arange(len(obs)), obs.surface]
     mu, cov = atlas.prior("paper")
-    grid = np.linspace(1e-3, 10.0, 4000)
-    base = rows @ cov @ rows.T
-    logp = np.array([multivariate_normal(rows @ mu + off, base + g * np.eye(len(obs))).logpdf(obs.sdf) for g in grid])
+    e, u = np.linalg.eigh(rows @ cov @ rows.T)
+    y = u.T @ (obs.sdf - rows @ mu - off)
+    grid = np.linspace(1e-3, 10.0, 20000)
+    var = np.clip(e, 0.0, None)[None, :] + grid[:, None]
+    logp = -0.5 * np.sum(y[None, :] ** 2 / var + np.log(var), axis=1)
     w = np.exp(logp - logp.max())
     w /= w.sum()
     m = np.sum(w * grid)
     return m, np.sqrt(np.sum(w * (grid - m) ** 2))
+
+
+def test_quadrature_matches_scipy(linear_atlas, make_obs):
+    from scipy.stats import multivariate_normal
+
+    obs = make_obs(linear_atlas, k=30, noise=0.6, seed=3)
+    a, b = linear_atlas.design(obs.points)
+    rows, off = a[np.arange(30), obs.surface], b[np.arange(30), obs.surface]
+    _, cov = linear_atlas.prior("paper")
+    grid = np.linspace(0.05, 3.0, 300)
+    lp = np.array([multivariate_normal(off, rows @ cov @ rows.T + g * np.eye(30)).logpdf(obs.sdf) for g in grid])
+    w = np.exp(lp - lp.max())
+    m_ref = np.sum(w * grid) / w.sum()
+    m, _ = exact_zeta2_posterior(linear_atlas, obs)
+    assert m == pytest.approx(m_ref, rel=2e-2)
 
 
 @pytest.mark.parametrize("cls", [NUTSPyro, pytest.param(NUTSNumPyro, marks=pytest.mark.slow)],

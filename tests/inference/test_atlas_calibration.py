@@ -1,0 +1,57 @@
+"""With the shipped atlas on a test heart: Laplace, HMC and NUTS are calibrated on the mesh nodes.
+
+Slow (minutes): the paper's settings scaled down (4 chains x (100 + 100), 5 MAPs), K = 200 points on
+all four surfaces of the first test heart, zeta^2 = 1 mm^2, the paper's "mean" likelihood.
+Prints ECE and R-hat so that `pytest -s` shows the numbers reported in the README.
+"""
+
+import numpy as np
+import pytest
+
+from shapeuq.core.types import Context
+
+pytestmark = pytest.mark.slow
+
+SETTINGS = {
+    "laplace": {"n_maps": 5, "map_steps": 300, "samples": 400},
+    "hmc-numpyro": {"chains": 4, "warmup": 100, "samples": 100},
+    "nuts-numpyro": {"chains": 4, "warmup": 100, "samples": 100},
+    "nuts-pyro": {"chains": 4, "warmup": 100, "samples": 100},
+}
+
+
+@pytest.fixture(scope="module")
+def heart():
+    from shapeuq.datasets.cohort import get_shape, shape_ids
+    from shapeuq.datasets.scenarios import surface_points
+    from shapeuq.methods.deepsdf.atlas import load_atlas
+
+    try:
+        atlas = load_atlas("default")
+    except (FileNotFoundError, KeyError, ValueError):
+        atlas = load_atlas("tiny")
+    shape = get_shape(shape_ids("test")[0])
+    obs = surface_points(shape, np.random.default_rng(0), n=200)
+    return atlas, shape, obs
+
+
+@pytest.mark.parametrize("name", list(SETTINGS))
+def test_calibrated_on_mesh_nodes(heart, name):
+    import arviz as az
+
+    import shapeuq.methods.laplace  # noqa: F401
+    import shapeuq.methods.mcmc_numpyro  # noqa: F401
+    import shapeuq.methods.mcmc_pyro  # noqa: F401
+    from shapeuq.core.registry import METHODS
+    from shapeuq.metrics.calibration import calibration
+
+    atlas, shape, obs = heart
+    cls = METHODS.get(name)
+    rec = cls(cls.make_params({**SETTINGS[name], "n_predictive": 200})).fit(obs, Context(seed=0, atlas=atlas))
+    scores = calibration(shape, obs, rec, points="mesh_nodes", max_points=400, resolution=64)
+    draws = rec.artifacts["latent_samples"]
+    rhat = float(np.max(az.rhat(az.convert_to_dataset({"z": draws}))["z"].values)) if draws.shape[0] > 1 else 1.0
+    print(f"\n{name} ({atlas.name}): ECE {scores['ece']:.3f}, R-hat max {rhat:.3f}, "
+          f"mean std {scores['mean_std_mm']:.2f} mm, diagnostics {rec.diagnostics}")
+    assert scores["ece"] < 0.1
+    assert rhat < 1.05
