@@ -1,8 +1,9 @@
-"""Publish the leaderboard: per experiment, a Markdown table and a CSV built from the results store.
+"""Publish the leaderboard from the results store: tables (Markdown, CSV), figures, HTML, findings.
 
-`build_tables` returns the tables as data (methods as rows, metric columns with unit and
-direction, mean over the `ok` cells); `render_markdown` / `write_csv` only format them, so
-later issues can add figures, confidence intervals and HTML on top of the same data.
+`build_tables` returns the tables as data: per experiment, one row per (method, scenario), each
+column summarised by its mean and a 95% bootstrap interval over the `ok` cells (hearts x
+repetitions), missing values with their reason, a rank among the non-reference rows. The
+renderers (`render_markdown`, `write_csv`, the HTML page, the figures) only format that data.
 Reads only the results store (its read API in `shapeuq.runners.store`).
 """
 
@@ -13,11 +14,17 @@ import datetime as _dt
 import math
 import os
 import subprocess
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from shapeuq.core.registry import MetricSpec
+from shapeuq.leaderboard import figures as figs
+from shapeuq.leaderboard.findings import findings as compute_findings
+from shapeuq.leaderboard.html import Section, render_html
+from shapeuq.leaderboard.layout import CI_NOTE, layout_for
+from shapeuq.leaderboard.stats import Summary, bootstrap_mean
 from shapeuq.runners.store import Store
 
 MISSING = "—"
@@ -27,12 +34,22 @@ RUNTIME = {"name": "runtime_s", "unit": "s", "direction": "lower", "doc": "wall 
 
 @dataclass
 class TableRow:
+    """One (method, scenario) row: summaries per column and why cells or columns are missing."""
+
     label: str
     method: str
+    scenario: str
     reference: bool
     n_ok: int
     n_cells: int
-    values: dict[str, float | None]
+    values: dict[str, Summary]
+    statuses: dict[str, int] = field(default_factory=dict)
+    reasons: list[str] = field(default_factory=list)
+    rank: int | None = None
+
+    def mean(self, column: str) -> float | None:
+        s = self.values.get(column)
+        return None if s is None or s.n == 0 else s.mean
 
 
 @dataclass
@@ -42,30 +59,81 @@ class Table:
     experiment: str
     columns: list[MetricSpec]
     rows: list[TableRow] = field(default_factory=list)
+    shown: list[str] = field(default_factory=list)
+    rank_by: str = ""
+    title: str = ""
+    notes: tuple[str, ...] = ()
+    summary: str = ""
+
+    @property
+    def several_scenarios(self) -> bool:
+        return len({r.scenario for r in self.rows}) > 1
 
 
-def build_tables(store: Store, suite: str | None = None) -> dict[str, Table]:
-    """experiment -> Table: one row per method label (plan order), mean of each column over ok cells."""
+def _short_error(error: str | None) -> str:
+    lines = [ln.strip() for ln in (error or "").strip().splitlines() if ln.strip()]
+    return (lines[-1] if lines else "no message")[:160]
+
+
+def _reasons(rows: list[dict]) -> list[str]:
+    """Why cells of a row are not ok, or why an ok cell lacks metrics (counted, most common first)."""
+    out = Counter()
+    for r in rows:
+        if r["status"] != "ok":
+            out[f"{r['status']}: {_short_error(r['error'])}" if r["status"] != "timeout" else "timeout"] += 1
+        for key, msg in r["diagnostics"].items():
+            if key.startswith("metric_error."):
+                out[f"{key[len('metric_error.'):]} not scored: {_short_error(msg)}"] += 1
+    return [f"{n}x {why}" for why, n in out.most_common()]
+
+
+def _rank_key(spec: MetricSpec, value: float) -> float:
+    if spec.direction == "higher":
+        return -value
+    if spec.direction.startswith("target:"):
+        return abs(value - float(spec.direction[7:]))
+    return value
+
+
+def _assign_ranks(table: Table) -> None:
+    spec = next((c for c in table.columns if c.name == table.rank_by), None)
+    if spec is None or spec.direction == "info":
+        return
+    ranked = sorted((r for r in table.rows if not r.reference and r.mean(spec.name) is not None),
+                    key=lambda r: _rank_key(spec, r.mean(spec.name)))
+    for i, row in enumerate(ranked, 1):
+        row.rank = i
+
+
+def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> dict[str, Table]:
+    """experiment -> Table, rows in plan order; each column's mean and bootstrap CI over ok cells."""
     specs = {c["name"]: c for c in store.columns()}
     order = list(specs)
-    tables: dict[str, Table] = {}
-    grouped: dict[str, dict[str, list[dict]]] = {}
+    grouped: dict[str, dict[tuple[str, str], list[dict]]] = {}
     for row in store.rows(suite=suite):
-        grouped.setdefault(row["experiment"], {}).setdefault(row["method_label"], []).append(row)
-    for exp, by_label in grouped.items():
-        seen = {k for rows in by_label.values() for r in rows if r["status"] == "ok" for k in r["metrics"]}
-        names = [n for n in order if n in seen] + sorted(seen - set(order)) + ["runtime_s"]
+        grouped.setdefault(row["experiment"], {}).setdefault((row["method_label"], row["scenario_label"]), []
+                                                             ).append(row)
+    tables: dict[str, Table] = {}
+    for exp, by_row in grouped.items():
+        seen = {k for rows in by_row.values() for r in rows if r["status"] == "ok" for k in r["metrics"]}
+        names = [n for n in order if n in seen] + sorted(seen - set(order))
+        if "runtime_s" not in names:
+            names.append("runtime_s")
         columns = [_spec(specs.get(n) or (RUNTIME if n == "runtime_s" else {"name": n})) for n in names]
-        table = Table(experiment=exp, columns=columns)
-        for label, rows in by_label.items():
+        layout = layout_for(exp, names)
+        table = Table(experiment=exp, columns=columns, shown=[c for c in layout.columns if c in names],
+                      rank_by=layout.rank_by, title=layout.title, notes=layout.notes, summary=layout.summary)
+        for (label, scenario), rows in by_row.items():
             ok = [r for r in rows if r["status"] == "ok"]
-            values: dict[str, float | None] = {}
+            values = {}
             for col in names:
-                vals = [r["runtime_s"] if col == "runtime_s" else r["metrics"].get(col) for r in ok]
-                vals = [float(v) for v in vals if v is not None]
-                values[col] = math.fsum(vals) / len(vals) if vals else None
-            table.rows.append(TableRow(label=label, method=rows[0]["method"], reference=rows[0]["reference"],
-                                       n_ok=len(ok), n_cells=len(rows), values=values))
+                vals = [r["metrics"].get(col, r["runtime_s"] if col == "runtime_s" else None) for r in ok]
+                values[col] = bootstrap_mean(vals, seed=seed)
+            table.rows.append(TableRow(
+                label=label, method=rows[0]["method"], scenario=scenario, reference=rows[0]["reference"],
+                n_ok=len(ok), n_cells=len(rows), values=values,
+                statuses=dict(Counter(r["status"] for r in rows)), reasons=_reasons(rows)))
+        _assign_ranks(table)
         tables[exp] = table
     return tables
 
@@ -83,15 +151,26 @@ def _git_revision() -> str:
         return "unknown"
 
 
+def _cell_seconds(row: dict) -> float:
+    try:
+        t0 = _dt.datetime.fromisoformat(row["started_at"])
+        t1 = _dt.datetime.fromisoformat(row["finished_at"])
+        return max((t1 - t0).total_seconds(), 0.0)
+    except (TypeError, ValueError):
+        return float(row["runtime_s"] or 0.0)
+
+
 def provenance(store: Store, suite: str | None) -> dict[str, Any]:
-    """Date, git revisions, suite, cores, package versions and total runtime of the published rows."""
+    """Date, git revisions, suite, cores, package versions, total and per-experiment runtime."""
     rows = store.rows(suite=suite)
     runs = store.runs(suite)
     versions: dict[str, set[str]] = {}
+    per_exp: dict[str, float] = {}
     for row in rows:
         for pkg, ver in row["versions"].items():
             if pkg != "method":
                 versions.setdefault(pkg, set()).add(str(ver))
+        per_exp[row["experiment"]] = per_exp.get(row["experiment"], 0.0) + _cell_seconds(row)
     return {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "git_revision": _git_revision(),
@@ -101,55 +180,151 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
         "jobs": sorted({r["jobs"] for r in runs if r["jobs"]}),
         "versions": {k: ", ".join(sorted(v)) for k, v in sorted(versions.items())},
         "cell_runtime_s": math.fsum(r["runtime_s"] or 0.0 for r in rows),
-        "metrics_s": math.fsum(r["diagnostics"].get("metrics_s") or 0.0 for r in rows),
+        "cell_seconds_per_experiment": dict(sorted(per_exp.items())),
         "wall_s": math.fsum(r["wall_s"] or 0.0 for r in runs),
         "cells": len(rows),
+        "statuses": dict(Counter(r["status"] for r in rows)),
     }
 
 
-def _fmt(val: float | None) -> str:
-    return MISSING if val is None else f"{val:.4g}"
-
-
-def render_markdown(table: Table, prov: dict[str, Any]) -> str:
-    """A Markdown page: provenance header, then the table (references marked, missing as '—')."""
-    lines = [
-        f"# {table.experiment}",
-        "",
+def provenance_lines(prov: dict[str, Any]) -> list[str]:
+    """The provenance block as Markdown bullet lines."""
+    per = ", ".join(f"{k} {v:.0f} s" for k, v in prov["cell_seconds_per_experiment"].items())
+    return [
         f"- date: {prov['date']}; git revision: {prov['git_revision']}"
         + (f" (runs at {', '.join(prov['run_revisions'])})" if prov["run_revisions"] else ""),
         f"- suite: {prov['suite']}; cores: {', '.join(map(str, prov['cores']))}"
         + (f"; jobs: {', '.join(map(str, prov['jobs']))}" if prov["jobs"] else ""),
-        f"- total runtime: {prov['cell_runtime_s']:.1f} s fitting, {prov['metrics_s']:.1f} s scoring, "
-        f"{prov['wall_s']:.1f} s wall clock, "
-        f"{prov['cells']} cells",
+        f"- total runtime: {prov['wall_s']:.1f} s wall clock ({prov['wall_s'] / 60:.1f} min), "
+        f"{prov['cell_runtime_s']:.1f} s in fits, {prov['cells']} cells "
+        f"({', '.join(f'{n} {s}' for s, n in sorted(prov['statuses'].items()))})",
+        f"- cell time per experiment (fit + scoring, summed over cells): {per or 'n/a'}",
         f"- versions: {'; '.join(f'{k} {v}' for k, v in prov['versions'].items()) or 'n/a'}",
-        "- values are means over the cells with status ok; ↓ lower is better, ↑ higher is better; "
-        f"{MISSING} = not measured; rows marked{REFERENCE_MARK} know the ground truth",
-        "",
     ]
-    header = ["method", "cells ok"] + [c.header for c in table.columns]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "|".join(["---"] * 2 + ["---:"] * len(table.columns)) + "|")
+
+
+def _cell_text(row: TableRow, col: str) -> str:
+    s = row.values.get(col)
+    return MISSING if s is None or s.n == 0 else s.format()
+
+
+def _headers(table: Table, columns: list[str]) -> list[str]:
+    by_name = {c.name: c for c in table.columns}
+    head = ["rank", "method"] + (["scenario"] if table.several_scenarios else []) + ["cells ok"]
+    return head + [by_name[c].header for c in columns] + ["notes"]
+
+
+def _row_cells(table: Table, row: TableRow, columns: list[str]) -> list[str]:
+    rank = "ref" if row.reference else (str(row.rank) if row.rank else MISSING)
+    cells = [rank, row.label + (REFERENCE_MARK if row.reference else "")]
+    cells += [row.scenario] if table.several_scenarios else []
+    cells.append(f"{row.n_ok}/{row.n_cells}")
+    cells += [_cell_text(row, c) for c in columns]
+    cells.append("; ".join(row.reasons) if row.reasons else "")
+    return cells
+
+
+def markdown_table(table: Table, columns: list[str] | None = None) -> list[str]:
+    cols = columns if columns is not None else (table.shown or [c.name for c in table.columns])
+    head = _headers(table, cols)
+    n_left = 3 + table.several_scenarios
+    lines = ["| " + " | ".join(head) + " |",
+             "|" + "|".join(["---"] * n_left + ["---:"] * len(cols) + ["---"]) + "|"]
     for row in table.rows:
-        label = row.label + (REFERENCE_MARK if row.reference else "")
-        cells = [label, f"{row.n_ok}/{row.n_cells}"] + [_fmt(row.values[c.name]) for c in table.columns]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        lines.append("| " + " | ".join(c.replace("|", "/") for c in _row_cells(table, row, cols)) + " |")
+    return lines
+
+
+def table_notes(table: Table) -> list[str]:
+    ranked = next((c for c in table.columns if c.name == table.rank_by), None)
+    rank = f"rank: by {ranked.header} among the non-reference rows. " if ranked else ""
+    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *table.notes]
+
+
+def render_markdown(table: Table, prov: dict[str, Any], figures: list[Path] = ()) -> str:
+    """One experiment's page: provenance, the headline table, notes, figures, then every column."""
+    lines = [f"# {table.title or table.experiment}", ""]
+    if table.summary:
+        lines += [table.summary, ""]
+    lines += provenance_lines(prov) + [""] + markdown_table(table) + [""]
+    lines += [f"- {n}" for n in table_notes(table)] + [""]
+    lines += [f"![{Path(f).stem}](figures/{Path(f).name})" for f in figures] + [""]
+    rest = [c.name for c in table.columns if c.name not in table.shown]
+    if rest and table.shown:
+        lines += ["## All columns", ""] + markdown_table(table, [c.name for c in table.columns]) + [""]
+    return "\n".join(lines)
 
 
 def write_csv(table: Table, path: Path) -> None:
-    """One row per method: label, method, reference, cells, then the columns (empty = missing)."""
+    """One row per (method, scenario): ids, rank, cells, then each column's mean, lo and hi."""
     with open(path, "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["label", "method", "reference", "cells_ok", "cells"] + [c.name for c in table.columns])
+        names = [c.name for c in table.columns]
+        writer.writerow(["label", "method", "scenario", "reference", "rank", "cells_ok", "cells"]
+                        + [f"{n}{suffix}" for n in names for suffix in ("", "_lo", "_hi")] + ["notes"])
         for row in table.rows:
-            writer.writerow([row.label, row.method, int(row.reference), row.n_ok, row.n_cells]
-                            + ["" if row.values[c.name] is None else repr(row.values[c.name]) for c in table.columns])
+            vals = []
+            for n in names:
+                s = row.values[n]
+                vals += ["" if not math.isfinite(v) else repr(v) for v in (s.mean, s.lo, s.hi)]
+            writer.writerow([row.label, row.method, row.scenario, int(row.reference), row.rank or "", row.n_ok,
+                             row.n_cells] + vals + ["; ".join(row.reasons)])
 
 
-def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", suite: str | None = None) -> list[Path]:
-    """Write `<out>/<experiment>.md` and `.csv` for every experiment; return the files written."""
+def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
+    ok = [r for r in rows if r["status"] == "ok"]
+    made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]
+    if exp in ("samplers", "baselines", "noise"):
+        made.append(figs.ac_boxplots(ok, out / f"{exp}_ac_boxplots.png", exp))
+    if exp == "sparsity":
+        made.append(figs.sparsity_boxplots(ok, out / "sparsity_boxplots.png", load))
+    if exp == "noise":
+        made.append(figs.noise_scatter(ok, out / "noise_zeta2.png"))
+    if exp == "multichamber":
+        made.append(figs.certainty_slices(ok, out / "multichamber_certainty.png", load))
+    return [p for p in made if p is not None]
+
+
+def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> list[Section]:
+    sections = []
+    for exp, table in tables.items():
+        cols = table.shown or [c.name for c in table.columns]
+        keys = []
+        for row in table.rows:
+            k: list[Any] = [row.rank if row.rank else None, row.label]
+            k += [row.scenario] if table.several_scenarios else []
+            k.append(row.n_ok)
+            k += [row.mean(c) for c in cols] + [len(row.reasons)]
+            keys.append(k)
+        sections.append(Section(title=table.title or exp, headers=_headers(table, cols),
+                                rows=[_row_cells(table, r, cols) for r in table.rows], sort_keys=keys,
+                                notes=([table.summary] if table.summary else []) + table_notes(table),
+                                figures=figures.get(exp, []), anchor=exp))
+    return sections
+
+
+def render_readme(tables: dict[str, Table], prov: dict[str, Any], figures: dict[str, list[Path]],
+                  found: list) -> str:
+    """leaderboard/README.md: the findings, every experiment's headline table and its figures."""
+    lines = ["# shapeuq leaderboard", "",
+             "Generated by `shapeuq publish` from the results store; do not edit by hand. "
+             "Sortable version: [index.html](index.html). Full columns: the per-experiment pages and CSV files.",
+             "", "## Provenance", ""] + provenance_lines(prov) + [""]
+    if found:
+        lines += ["## The paper's claims, checked", ""] + [f.markdown() for f in found] + [""]
+    for exp, table in tables.items():
+        lines += [f"## {table.title or exp}", ""]
+        if table.summary:
+            lines += [table.summary, ""]
+        lines += markdown_table(table) + [""] + [f"- {n}" for n in table_notes(table)] + [""]
+        lines += [f"![{p.stem}](figures/{p.name})" for p in figures.get(exp, [])]
+        lines += ["", f"Details: [{exp}.md]({exp}.md), [{exp}.csv]({exp}.csv)", ""]
+    return "\n".join(lines)
+
+
+def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", suite: str | None = None,
+            *, figures: bool = True, html: bool = True) -> list[Path]:
+    """Write per-experiment `.md`/`.csv`, `README.md`, `index.html` and `figures/` under `out`."""
     out_dir = Path(out)
     with Store(results, create=False) as store:
         if suite is None:
@@ -160,13 +335,31 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
                              f"it holds {', '.join(store.suites()) or 'nothing yet'}")
         tables = build_tables(store, suite)
         prov = provenance(store, suite)
+        rows = store.rows(suite=suite)
+        fig_dir = out_dir / "figures"
+        made: dict[str, list[Path]] = {}
+        if figures and tables:
+            fig_dir.mkdir(parents=True, exist_ok=True)
+            for exp in tables:
+                made[exp] = _figures(exp, [r for r in rows if r["experiment"] == exp], fig_dir, store.load_array)
     if not tables:
         raise ValueError(f"no results to publish in {results}; run `shapeuq run SUITE` first")
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
+    written = [p for ps in made.values() for p in ps]
     for exp, table in tables.items():
         md, csv_path = out_dir / f"{exp}.md", out_dir / f"{exp}.csv"
-        md.write_text(render_markdown(table, prov))
+        md.write_text(render_markdown(table, prov, made.get(exp, [])))
         write_csv(table, csv_path)
         written += [md, csv_path]
+    found = compute_findings(rows)
+    readme = out_dir / "README.md"
+    readme.write_text(render_readme(tables, prov, made, found))
+    written.append(readme)
+    if html:
+        page = out_dir / "index.html"
+        prov_html = {k: (", ".join(f"{a}: {b}" for a, b in v.items()) if isinstance(v, dict) else
+                         ", ".join(map(str, v)) if isinstance(v, list) else v) for k, v in prov.items()}
+        intro = " ".join(f.markdown().lstrip("- ").replace("**", "") for f in found)
+        page.write_text(render_html("shapeuq leaderboard", _html_sections(tables, made), prov_html, intro=intro))
+        written.append(page)
     return written

@@ -214,3 +214,22 @@ def concat_predictives(preds: list[Predictive]) -> Predictive:
         raise ValueError("cannot pool predictives of different kinds or sample counts across surfaces; "
                          "return the same number of samples for every surface")
     return Predictive(mean=np.concatenate([p.mean for p in preds]), std=np.concatenate([p.std for p in preds]))
+
+
+@metric("calibration_distance", columns=[
+    MetricSpec("ece_dist", "", "lower", "ECE with the implicit's mean and std divided by |grad mean| (mm)"),
+    MetricSpec("crps_dist_mm", "mm", "lower", "CRPS in distance units (implicit / |grad mean|)"),
+    MetricSpec("sharpness90_dist_mm", "mm", "lower", "sharpness in distance units (implicit / |grad mean|)"),
+])
+def calibration_distance(shape, observation, reconstruction, **options) -> dict[str, float]:
+    """Calibration of an implicit-field reconstruction converted to distance units.
+
+    Neither SPSR's nor BSSD's implicit is a distance, so besides the raw implicit's std (the
+    paper's choice) they are scored with mean and std divided by |grad mean|. Applies to
+    reconstructions that offer `in_units("distance")`; others are not applicable.
+    """
+    in_units = getattr(reconstruction, "in_units", None)
+    if in_units is None:
+        raise ObservationError("the reconstruction has no implicit field to convert to distance units")
+    out = calibration(shape, observation, in_units("distance"), **options)
+    return {"ece_dist": out["ece"], "crps_dist_mm": out["crps_mm"], "sharpness90_dist_mm": out["sharpness90_mm"]}

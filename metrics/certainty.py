@@ -99,13 +99,14 @@ def node_errors(shape, observation, reconstruction, *, resolution: int | None = 
     if not reconstruction.covers:
         raise ObservationError("the reconstruction covers no surface")
     err, std = [], []
+    rng = np.random.default_rng(seed)
+    per_surface = max(1, max_nodes // len(reconstruction.covers))
     for s in reconstruction.covers:
         nodes = reconstruction_mesh(reconstruction, s, resolution)[0]
+        if len(nodes) > per_surface:  # subsample before the (costly) predictive
+            nodes = nodes[np.sort(rng.choice(len(nodes), size=per_surface, replace=False))]
         err.append(np.abs(shape.sdf(nodes, s)))
         std.append(reconstruction.predictive(nodes, s).std)
     err, std = np.concatenate(err), np.concatenate(std)
-    if len(err) > max_nodes:
-        keep = np.sort(np.random.default_rng(seed).choice(len(err), size=max_nodes, replace=False))
-        err, std = err[keep], std[keep]
     return {"node_abs_sdf_median_mm": float(np.median(err)), "node_std_median_mm": float(np.median(std)),
             "node_abs_sdf": err.astype(np.float32), "node_std": std.astype(np.float32)}

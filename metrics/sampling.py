@@ -112,3 +112,17 @@ def cost(shape, observation, reconstruction) -> dict[str, float]:
     if not out:
         raise ObservationError("the reconstruction reports no cost diagnostics (runtime_s, grad_evals, ...)")
     return out
+
+
+@metric("noise", columns=[
+    MetricSpec("zeta2_mean", "mm^2", "info", "posterior mean of the noise variance zeta^2 (when it is inferred)"),
+    MetricSpec("zeta2_std", "mm^2", "info", "posterior std of the noise variance zeta^2"),
+])
+def noise(shape, observation, reconstruction) -> dict[str, float]:
+    """The noise-variance posterior reported by samplers that infer zeta^2 jointly with z."""
+    del shape, observation
+    draws = reconstruction.artifacts.get("zeta2_samples")
+    if draws is None:
+        raise ObservationError("zeta^2 was not inferred (no artifacts['zeta2_samples'])")
+    draws = np.asarray(draws, dtype=np.float64).reshape(-1)
+    return {"zeta2_mean": float(draws.mean()), "zeta2_std": float(draws.std(ddof=1)) if draws.size > 1 else 0.0}

@@ -21,6 +21,7 @@ import numpy as np
 
 from shapeuq.core import registry as core
 from shapeuq.core.types import Context, MethodUnavailable, ObservationError
+from shapeuq.metrics.geometry import EmptyMeshError
 from shapeuq.runners import registry as discovery
 from shapeuq.runners.suite import Cell
 
@@ -135,16 +136,26 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         t0 = time.perf_counter()
         reconstruction = method.fit(observation, context)
         runtime = time.perf_counter() - t0
+        # the harness's own measurements join the diagnostics before scoring, so `cost` sees them
+        reconstruction.diagnostics.update(runtime_s=runtime, peak_rss_mb=peak_rss_mb())
         t1 = time.perf_counter()
         metrics: dict[str, float] = {}
+        metric_arrays: dict[str, np.ndarray] = {}
+        metric_errors: dict[str, str] = {}
         for name in cell.metrics:
             fn = core.METRIC_FUNCTIONS.get(name)
             try:
                 values = fn(shape, observation, reconstruction, **cell.metric_options.get(name, {}))
             except ObservationError:
                 continue  # surface not covered: its columns stay missing
+            except EmptyMeshError as exc:  # the method produced no surface: say so, score the rest
+                metric_errors[name] = str(exc)[:400]
+                continue
             for col, val in values.items():
                 if val is None:
+                    continue
+                if isinstance(val, np.ndarray) and val.ndim > 0:  # per-point arrays go to the artifacts
+                    metric_arrays[col] = val
                     continue
                 val = float(val)
                 if math.isnan(val):
@@ -154,8 +165,10 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         for name, val in diagnostics.items():
             if isinstance(val, float) and math.isnan(val):
                 raise ValueError(f"returned NaN in diagnostic {name!r} of method {cell.method!r}")
-        diagnostics.update(runtime_s=runtime, peak_rss_mb=peak_rss_mb(), metrics_s=time.perf_counter() - t1)
+        diagnostics.update(metrics_s=time.perf_counter() - t1)
+        diagnostics.update({f"metric_error.{name}": msg for name, msg in metric_errors.items()})
         artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
+        artifacts.update(metric_arrays)
         for name, arr in artifacts.items():
             if arr.dtype.kind not in "biufc":
                 raise TypeError(f"artifact {name!r} of method {cell.method!r} has dtype {arr.dtype}; "

@@ -24,6 +24,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.metrics.geometry",
     "shapeuq.metrics.calibration",
     "shapeuq.metrics.sampling",
+    "shapeuq.metrics.certainty",
     "shapeuq.methods.references",
     "shapeuq.methods.deepsdf.map_method",
     "shapeuq.methods.laplace",

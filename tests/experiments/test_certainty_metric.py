@@ -57,7 +57,7 @@ def test_wrong_or_vague_reconstructions_score_lower():
 
 def test_node_errors_arrays():
     shape = sphere_shape()
-    out = node_errors(shape, None, ShiftedSphere(shape, shift=1.0, spread=0.5), max_nodes=500)
-    assert out["node_abs_sdf"].shape == (500,) and out["node_std"].shape == (500,)
+    out = node_errors(shape, None, ShiftedSphere(shape, shift=1.0, spread=0.5), max_nodes=2000)
+    assert out["node_abs_sdf"].shape == (2000,) and out["node_std"].shape == (2000,)
     assert out["node_abs_sdf_median_mm"] == pytest.approx(1.0, abs=0.3)
     assert out["node_std_median_mm"] == pytest.approx(0.5, rel=0.3)

@@ -38,12 +38,14 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
     assert main(["publish", "--results", str(results), "--out", str(board)]) == 0
     table = (board / "toy.md").read_text()
     assert "suite: toyrun" in table and "total runtime:" in table and "git revision:" in table and "cores:" in table and "versions:" in table
-    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
-            for line in table.splitlines() if line.startswith("| ") and "---" not in line}
-    assert rows["method"][:2] == ["cells ok", "toy_abs [mm] ↓"]
-    assert rows["sphere-fit"][0] == "2/2" and rows["sphere-fit"][1] != "—"
-    assert rows["toy-truth (reference)"][0] == "2/2"
-    assert rows["toy-raise"] == ["0/2", "—", "—", "—"]
+    head = table.split("\n## All columns")[0]  # the headline table (rank, method, cells ok, ..., notes)
+    rows = {line.split("|")[2].strip(): [c.strip() for c in line.split("|")[1:-1]]
+            for line in head.splitlines() if line.startswith("| ") and "---" not in line}
+    assert rows["method"][:4] == ["rank", "method", "cells ok", "toy_abs [mm] ↓"]
+    assert rows["sphere-fit"][2] == "2/2" and rows["sphere-fit"][3] != "—"
+    assert rows["toy-truth (reference)"][:3] == ["ref", "toy-truth (reference)", "2/2"]
+    assert rows["toy-raise"][2:-1] == ["0/2", "—", "—", "—"]
+    assert "2x failed" in rows["toy-raise"][-1]  # the reason why its cells are missing
     # the predictive std of the inflated variant is twice the plain one, in the CSV too
     csv = pd.read_csv(board / "toy.csv").set_index("label")
     assert csv.loc["sphere-fit-x2", "toy_std"] == pytest.approx(2 * csv.loc["sphere-fit", "toy_std"])

@@ -1,0 +1,87 @@
+"""How each experiment is shown: title, headline columns, ranking column and table notes.
+
+Presentation only: the CSV files keep every column. An experiment without an entry (a plugin's)
+shows all its columns except the 20 per-level coverages and is ranked by its first column.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+GEOMETRY_NOTE = ("CD: Chamfer distance, unsquared and symmetric (mean of the two directed mean "
+                 "point-to-surface distances, 30,000 area-uniform points per mesh); HD: Hausdorff distance "
+                 "(max of the two directed maxima); HD95: the same with 95th percentiles; all in mm, "
+                 "averaged over the surfaces a method covers.")
+CALIBRATION_NOTE = ("AC/ECE: the paper's eq. (12)-(13) over 20 levels q = 0.05..1.00, on the nodes of each "
+                    "method's own mean/MAP mesh; CRPS in mm (fair sample estimator, Gaussian closed form); "
+                    "sharpness90: mean width of the central 90% interval. A point estimate (MAP) has zero "
+                    "spread, so its ECE is large by construction: it scores geometry, not calibration.")
+REFERENCE_NOTE = ("Rows marked (reference) know the ground truth: `oracle` is calibrated by construction, "
+                  "`overconfident` has the same mean and a std divided by 4.")
+CI_NOTE = "Cells: mean [95% percentile-bootstrap interval] over hearts and repetitions; n = cells with status ok."
+
+
+@dataclass(frozen=True)
+class Layout:
+    title: str
+    columns: tuple[str, ...]
+    rank_by: str
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    summary: str = ""
+
+
+LAYOUTS: dict[str, Layout] = {
+    "sparsity": Layout(
+        "Sparsity (the paper's Fig. 1)",
+        ("abs_sdf_nodes_mm", "node_abs_sdf_median_mm", "node_std_median_mm", "mean_std_mm", "cd_mm", "ece",
+         "crps_mm", "runtime_s"),
+        "abs_sdf_nodes_mm", (GEOMETRY_NOTE, CALIBRATION_NOTE),
+        "NUTS from 20 l LV points in the lower l/5 of the y-range (l = 1..5); MMSE mesh nodes."),
+    "samplers": Layout(
+        "Samplers (the paper's Fig. 2)",
+        ("ece", "crps_mm", "sharpness90_mm", "mean_std_mm", "rhat_max", "ess_bulk_mean", "cd_mm", "runtime_s"),
+        "ece", (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE),
+        "Laplace (multimodal), HMC and NUTS on Pyro and NumPyro, on the same observations."),
+    "cost": Layout(
+        "Cost (the paper's Table I)",
+        ("ess_bulk_mean", "runtime_s", "grad_evals", "ess_per_s", "ess_per_grad", "warmup_s", "sampling_s",
+         "peak_rss_mb"),
+        "ess_per_s",
+        ("One chain, 50 warm-up steps, 50/100/500 samples; one CPU thread per cell (the paper used a GPU). "
+         "ESS: ArviZ bulk ESS (rank-normalised), mean over the latent dimensions.",),
+        "Effective sample size, wall time and gradient evaluations per sampler and engine."),
+    "multichamber": Layout(
+        "Multichamber (the paper's Fig. 3)",
+        ("cd_rv_endo_mm", "hd_rv_endo_mm", "cd_rv_epi_mm", "hd_rv_epi_mm", "rv_cert_precision",
+         "rv_cert_recall", "rv_cert_f1", "cd_lv_endo_mm", "runtime_s"),
+        "cd_rv_endo_mm",
+        (GEOMETRY_NOTE, "RV certainty: on a grid of spacing h around the true RV, voxels where |SDF_RV| < h in "
+                        "at least half of the posterior samples; precision = their fraction within 2h of the "
+                        "true RV endocardium, recall = the fraction of true-surface voxels placed within 2h."),
+        "200 LV points only: how well is the unobserved RV inferred?"),
+    "baselines": Layout(
+        "Baselines (the paper's Fig. 4)",
+        ("ece", "ece_dist", "crps_mm", "crps_dist_mm", "sharpness90_mm", "cd_mm", "hd_mm", "ece_on_spsr_nodes", "runtime_s"),
+        "ece",
+        (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE,
+         "SPSR and BSSD need oriented normals (oracle or estimated with open3d); neither implicit is a "
+         "distance: `spsr`/`bssd` score the raw implicit's std, `spsr-dist`/`bssd-dist` divide mean and std by "
+         "|grad mean| to express them in mm. ece_on_spsr_nodes: the method's predictive on the nodes of SPSR's "
+         "mean mesh of the same observation, as the paper compares."),
+        "Uncertainty-aware surface reconstruction without a shape prior, on the same observations."),
+    "noise": Layout(
+        "Noise (the paper's Fig. 5)",
+        ("zeta2_mean", "ece", "crps_mm", "mean_std_mm", "cd_mm", "runtime_s"),
+        "ece",
+        (CALIBRATION_NOTE, "zeta2_mean: posterior mean of the noise variance zeta^2 (prior U(0, 10) mm^2) when it "
+                           "is sampled jointly with the latent code."),
+        "100 LV points with injected noise sigma_in along the normal; zeta^2 fixed or inferred."),
+}
+
+
+def layout_for(experiment: str, columns: list[str]) -> Layout:
+    """The layout of an experiment, or a generic one over the columns it has."""
+    if experiment in LAYOUTS:
+        return LAYOUTS[experiment]
+    shown = tuple(c for c in columns if not c.startswith("ac_q"))
+    return Layout(experiment, shown, shown[0] if shown else "runtime_s", (CALIBRATION_NOTE, GEOMETRY_NOTE))
