@@ -109,11 +109,11 @@ def _panel_3d(ax, shape: Shape, obs: Observation | None, centre: np.ndarray, hal
 
 
 def render_shape(shape: Shape, out_png: str | os.PathLike, observation: Observation | None = None,
-                 title: str | None = None, dpi: int = 110) -> str:
+                 title: str | None = None, dpi: int = 110, resolution: int = 220) -> str:
     """Write a PNG of the heart: 3D surfaces, a long-axis cut and a mid short-axis cut.
 
     `observation`, when given, is drawn as points (all of them in 3D; those within 3 mm of a
-    cut plane in the cuts). Returns the path written.
+    cut plane in the cuts). `resolution` is the grid size of the cuts. Returns the path written.
     """
     import matplotlib
 
@@ -128,12 +128,14 @@ def render_shape(shape: Shape, out_png: str | os.PathLike, observation: Observat
     ax3.set_title("surfaces (endocardium solid, epicardium translucent)", fontsize=9)
 
     ax = fig.add_subplot(1, 3, 2)
-    _cut(ax, shape, _plane_origin(shape, centre, r, centre[1]), -r, ey, half, observation, labels=("RV (left) to LV lateral wall [mm]", "long axis y [mm]"))
+    _cut(ax, shape, _plane_origin(shape, centre, r, centre[1]), -r, ey, half, observation, res=resolution,
+         labels=("RV (left) to LV lateral wall [mm]", "long axis y [mm]"))
     ax.set_title("long-axis cut (LV axis and RV centre; base up)", fontsize=9)
 
     ax = fig.add_subplot(1, 3, 3)
     mid = _plane_origin(shape, centre, r, _mid_level(shape))
-    _cut(ax, shape, mid, -r, np.cross(ey, r), half * 0.95, observation, labels=("RV (left) to LV lateral wall [mm]", "anterior-posterior [mm]"))
+    _cut(ax, shape, mid, -r, np.cross(ey, r), half * 0.95, observation, res=resolution,
+         labels=("RV (left) to LV lateral wall [mm]", "anterior-posterior [mm]"))
     ax.set_title(f"short-axis cut at y = {mid[1]:.0f} mm (RV on the left)", fontsize=9)
     fig.legend(handles=[Patch(color=COLORS[n], label=n) for n in SURFACES], loc="lower center", ncol=4,
                bbox_to_anchor=(0.5, 0.0), frameon=False, fontsize=9)
@@ -162,7 +164,8 @@ def render_gallery(shapes: Sequence[Shape], out_png: str | os.PathLike, dpi: int
         ax3.set_title(shape.id, fontsize=10)
         mid = _plane_origin(shape, centre, r, _mid_level(shape))
         ax = fig.add_subplot(2, n, n + i + 1)
-        _cut(ax, shape, mid, -r, np.cross(ey, r), half * 0.95, None, res=160, labels=("RV (left) to LV lateral [mm]", ""))
+        _cut(ax, shape, mid, -r, np.cross(ey, r), half * 0.95, None, res=160,
+             labels=("RV (left) to LV lateral [mm]", ""))
         ax.set_title("mid short-axis cut", fontsize=9)
     fig.tight_layout()
     out = os.fspath(out_png)

@@ -12,6 +12,8 @@ from shapeuq.core.types import SURFACES, surface_index
 # Rays per query that vote on inside/outside; an odd number > 1 guards against a ray that
 # grazes an edge or vertex flipping a sign.
 SIGN_RAYS = 3
+# open3d threads per query (0 = all cores); the benchmark sets 1 to measure single-thread speed
+SDF_THREADS = 0
 
 
 @dataclass
@@ -62,7 +64,8 @@ class Shape:
 
         s = surface_index(surface)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        res = self._scene(s).compute_closest_points(o3d.core.Tensor(pts.astype(np.float32)))
+        res = self._scene(s).compute_closest_points(o3d.core.Tensor(pts.astype(np.float32)),
+                                                      nthreads=SDF_THREADS)
         tri = res["primitive_ids"].numpy().astype(np.int64)
         v, f = self.vertices[s], self.faces[s][tri]
         return closest_point_on_triangle(pts, v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]), tri
@@ -77,7 +80,8 @@ class Shape:
             return np.zeros(0)
         cp, _ = self.closest_points(pts, s)
         dist = np.linalg.norm(pts - cp, axis=1)
-        inside = self._scene(s).compute_occupancy(o3d.core.Tensor(pts.astype(np.float32)), nsamples=SIGN_RAYS)
+        inside = self._scene(s).compute_occupancy(o3d.core.Tensor(pts.astype(np.float32)), nthreads=SDF_THREADS,
+                                                 nsamples=SIGN_RAYS)
         return np.where(inside.numpy() > 0, -dist, dist)
 
     def sdf_all(self, points: np.ndarray) -> np.ndarray:

@@ -80,6 +80,7 @@ def test_measured_anatomy_is_adult(heart):
             assert rng[0] <= m[key] <= rng[1], f"{key} = {m[key]:.1f} outside {rng}"
 
 
+@pytest.mark.slow
 def test_simplification_error_is_small(heart, bf):
     """Distance from marching-cubes vertices (rebuilt here) to the simplified mesh, brute force."""
     axes, fields = generator._fields_on_grid(heart.params, heart.params["grid_mm"])

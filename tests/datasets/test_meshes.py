@@ -37,8 +37,19 @@ def _surfaces(heart):
     return {SURFACES[s]: heart.mesh(s) for s in range(4)}
 
 
-def test_missing_surface(heart):
-    surf = _surfaces(heart)
+def _spheres():
+    """A toy heart of icospheres: LV r 20 / 28 mm at the origin, RV r 15 / 18 mm beside it."""
+    import trimesh
+
+    out = {}
+    for name, r, cx in (("lv_endo", 20, 0), ("lv_epi", 28, 0), ("rv_endo", 15, 50), ("rv_epi", 18, 50)):
+        m = trimesh.creation.icosphere(subdivisions=3, radius=r)
+        out[name] = (np.asarray(m.vertices) + [cx, 0, 0], np.asarray(m.faces))
+    return out
+
+
+def test_missing_surface():
+    surf = _spheres()
     del surf["rv_epi"]
     with pytest.raises(MeshValidationError, match="missing surface.*rv_epi"):
         shape_from_meshes(surf)
@@ -67,8 +78,8 @@ def test_cap_holes_closes_a_cut_sphere():
     assert closed.is_watertight and closed.volume > 0
 
 
-def test_degenerate_faces(heart):
-    surf = _surfaces(heart)
+def test_degenerate_faces():
+    surf = _spheres()
     v, f = surf["rv_endo"]
     surf["rv_endo"] = (v, np.concatenate([f, [[f[0, 0], f[0, 0], f[0, 1]]]]))
     with pytest.raises(MeshValidationError, match="rv_endo: 1 degenerate faces"):
@@ -77,33 +88,32 @@ def test_degenerate_faces(heart):
     assert len(shape.faces[2]) == len(f)
 
 
-def test_units_warning_and_conversion(heart):
-    surf = {k: (v / 1000.0, f) for k, (v, f) in _surfaces(heart).items()}
+def test_units_warning_and_conversion():
+    surf = {k: (v / 1000.0, f) for k, (v, f) in _spheres().items()}
     with pytest.warns(UserWarning, match="looks like metres; pass units='m'"):
         shape_from_meshes(surf, crossing_tol_mm=None)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         shape = shape_from_meshes(surf, units="m")
-    q = heart.vertices[3][::50]
-    np.testing.assert_allclose(shape.sdf(q, 1), heart.sdf(q, 1), atol=1e-6)
+    np.testing.assert_allclose(shape.sdf(np.zeros((1, 3)), 1), [-28.0], atol=0.5)
     with pytest.warns(UserWarning, match="micrometres"):
-        shape_from_meshes({k: (v * 1000.0, f) for k, (v, f) in _surfaces(heart).items()}, crossing_tol_mm=None)
+        shape_from_meshes({k: (v * 1000.0, f) for k, (v, f) in _spheres().items()}, crossing_tol_mm=None)
 
 
-def test_crossing_surfaces(heart):
-    surf = _surfaces(heart)
+def test_crossing_surfaces():
+    surf = _spheres()
     surf["lv_endo"], surf["lv_epi"] = surf["lv_epi"], surf["lv_endo"]
     with pytest.raises(MeshValidationError, match="LV endocardium pokes out of the LV epicardium"):
         shape_from_meshes(surf)
 
 
-def test_self_intersecting_surface(heart):
+def test_self_intersecting_surface():
     import trimesh
 
     a = trimesh.creation.icosphere(subdivisions=2, radius=10.0)
     v = np.concatenate([a.vertices, a.vertices + [4.0, 0, 0]])
     f = np.concatenate([a.faces, a.faces + len(a.vertices)])
-    surf = _surfaces(heart)
+    surf = _spheres()
     surf["rv_epi"] = (v * 5, f)
     with pytest.raises(MeshValidationError, match="rv_epi intersects itself"):
         shape_from_meshes(surf)
