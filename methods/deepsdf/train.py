@@ -67,8 +67,10 @@ PROFILES: dict[str, TrainConfig] = {
     "tiny": TrainConfig(epochs=60, points_per_step=512, max_shapes=8, samples_near=1792, samples_uniform=256,
                         latent_dim=16, hidden=64, n_layers=3, lr=0.005, lr_latent=0.01, snapshot_every=1000),
     # the shipped atlas: the paper's architecture, sized for ~40 min on a shared 2-core machine
-    "default": TrainConfig(epochs=36, points_per_step=256, shapes_per_step=20, samples_near=3584,
-                           samples_uniform=512, snapshot_every=5),
+    # (lr 0.005, the paper's, oscillated at data RMSE 11-12 mm at this batch size; 256 points per
+    # shape and step plateaued at 10.5 mm: many small steps converge faster within the budget)
+    "default": TrainConfig(epochs=24, points_per_step=64, shapes_per_step=20, samples_near=3584,
+                           samples_uniform=512, lr=0.001, lr_latent=0.005, snapshot_every=4),
     # the paper: 2000 epochs on every training sample
     "paper": TrainConfig(epochs=2000, points_per_shape=0, points_per_step=2048, snapshot_every=20),
 }
