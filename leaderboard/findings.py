@@ -91,7 +91,7 @@ def noise(rows) -> Finding:
 
 def baselines(rows) -> Finding:
     claim = "the baselines need normals and cannot cover an unobserved chamber"
-    base = [r for r in rows if r["experiment"] in ("baselines", "multichamber") and r["method"] in BASELINES]
+    base = [r for r in rows if r["method"] in BASELINES]
     if not base:
         return Finding("baselines", claim, "not enough cells", "no baseline cell in the store")
     refused = [r for r in base if r["status"] == "skipped" and "normals" in (r["error"] or "")]

@@ -35,6 +35,8 @@ th,td{border:1px solid #d7dbe5;padding:.25rem .5rem;text-align:right;white-space
 th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0}
 th:hover{background:#dfe5f2}th.asc::after{content:" \\25B2"}th.desc::after{content:" \\25BC"}
 td:first-child,th:first-child,td:nth-child(2),th:nth-child(2){text-align:left}
+td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
+.findings li{margin:.2rem 0}
 tr.reference td{color:#5b6275;font-style:italic}
 .notes{font-size:.8rem;color:#4a5163}.prov{font-size:.8rem;background:#f6f7fa;padding:.6rem;border-radius:4px}
 img{max-width:100%;border:1px solid #e4e6ee;margin:.4rem 0}
@@ -86,12 +88,15 @@ def _table(sec: Section, index: int) -> str:
 
 
 def render_html(title: str, sections: list[Section], provenance: dict[str, str],
-                intro: str = "", figures: list[Path] | None = None) -> str:
+                intro: str = "", figures: list[Path] | None = None, findings: list[str] = ()) -> str:
     """The whole page as a string (write it to leaderboard/index.html)."""
     parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
              f"<style>{_STYLE}</style></head><body><h1>{html.escape(title)}</h1>"]
     if intro:
         parts.append(f"<p>{html.escape(intro)}</p>")
+    if findings:
+        parts.append("<h2>The paper's claims, checked</h2><ul class='findings'>"
+                     + "".join(f"<li>{html.escape(f)}</li>" for f in findings) + "</ul>")
     parts.append("<nav>" + " · ".join(
         f"<a href='#{html.escape(s.anchor or f'sec-{i}')}'>{html.escape(s.title)}</a>" for i, s in enumerate(sections)
     ) + "</nav>")

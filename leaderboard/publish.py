@@ -70,9 +70,10 @@ class Table:
         return len({r.scenario for r in self.rows}) > 1
 
 
-def _short_error(error: str | None) -> str:
+def _short_error(error: str | None, limit: int = 140) -> str:
     lines = [ln.strip() for ln in (error or "").strip().splitlines() if ln.strip()]
-    return (lines[-1] if lines else "no message")[:160]
+    text = lines[-1] if lines else "no message"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _reasons(rows: list[dict]) -> list[str]:
@@ -83,7 +84,7 @@ def _reasons(rows: list[dict]) -> list[str]:
             out[f"{r['status']}: {_short_error(r['error'])}" if r["status"] != "timeout" else "timeout"] += 1
         for key, msg in r["diagnostics"].items():
             if key.startswith("metric_error."):
-                out[f"{key[len('metric_error.'):]} not scored: {_short_error(msg)}"] += 1
+                out[f"{key[len('metric_error.'):]} not scored: {_short_error(msg, 90)}"] += 1
     return [f"{n}x {why}" for why, n in out.most_common()]
 
 
@@ -359,7 +360,9 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
         page = out_dir / "index.html"
         prov_html = {k: (", ".join(f"{a}: {b}" for a, b in v.items()) if isinstance(v, dict) else
                          ", ".join(map(str, v)) if isinstance(v, list) else v) for k, v in prov.items()}
-        intro = " ".join(f.markdown().lstrip("- ").replace("**", "") for f in found)
-        page.write_text(render_html("shapeuq leaderboard", _html_sections(tables, made), prov_html, intro=intro))
+        intro = ("Methods as rows, metrics as columns (units in brackets, arrows: better direction); "
+                 "click a header to sort. Reference rows know the ground truth.")
+        page.write_text(render_html("shapeuq leaderboard", _html_sections(tables, made), prov_html, intro=intro,
+                                    findings=[f.markdown().lstrip("- ").replace("**", "") for f in found]))
         written.append(page)
     return written

@@ -1,4 +1,4 @@
-"""Headless Chromium for the leaderboard page tests (Debian's `chromium`, installed when missing)."""
+"""Shared fixtures: headless Chromium for the leaderboard page tests (Debian's `chromium`, installed when missing)."""
 
 from __future__ import annotations
 
