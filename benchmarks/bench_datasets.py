@@ -5,9 +5,6 @@ all threads) with the triangle counts, the time to build one heart from scratch,
 `--cohort`) the time to build the whole 44-heart cohort into a fresh cache with `--jobs` workers.
 
     .venv/bin/python benchmarks/bench_datasets.py [--points 1000000] [--cohort --jobs 2]
-
-Under pytest (`make benchmarks`) the same measurements run as pytest-benchmark cases, without
-the full cohort build.
 """
 
 from __future__ import annotations
@@ -81,21 +78,6 @@ def cohort_build_seconds(jobs: int) -> float:
             return time.perf_counter() - t0
         finally:
             _restore(old)
-
-
-def test_sdf_throughput(benchmark):
-    from shapeuq.datasets.cohort import get_shape
-
-    shape = get_shape("test-0")
-    pts = _query_points(shape, 200_000)
-    shape.sdf(pts[:10], 1)
-    benchmark.pedantic(shape.sdf, args=(pts, 1), rounds=3, iterations=1)
-    benchmark.extra_info["points_per_s"] = len(pts) / benchmark.stats.stats.median
-
-
-def test_heart_build(benchmark):
-    seconds = benchmark.pedantic(heart_build_seconds, rounds=1, iterations=1)
-    benchmark.extra_info["seconds"] = seconds
 
 
 def main() -> None:

@@ -78,3 +78,73 @@ def markdown_table(df) -> str:
         lines.append(f"| {label} | {unit} | {col.mean():.1f} | {col.std(ddof=1):.1f} | {col.min():.1f} | "
                      f"{col.max():.1f} | {target} |")
     return "\n".join(lines)
+
+
+def cohort_doc(seed: int = 0, gallery: str | None = None) -> str:
+    """The text of docs/cohort.md: how the cohort is made and its measured statistics."""
+    from shapeuq.datasets import generator
+    from shapeuq.datasets.cohort import COHORT_VERSION, shape_ids
+
+    df = cohort_statistics(seed)
+    test = df.loc[shape_ids("test", seed)]
+    parts = [
+        "# The synthetic cohort",
+        "",
+        f"Cohort version `{COHORT_VERSION}`, seed {seed}: {len(df)} biventricular hearts, "
+        f"{len(df) - len(test)} for training (`train-00`..`train-39`) and {len(test)} held out for testing "
+        "(`test-0`..`test-3`), the reference paper's split. Each heart is four closed, watertight, "
+        "non-self-intersecting triangle meshes in mm (LV endocardium, LV epicardium, RV endocardium, "
+        "RV epicardium), the zero sets of smooth implicit functions (`shapeuq/datasets/generator.py`) "
+        f"extracted by marching cubes on a {generator.GRID_MM} mm grid and simplified by quadric decimation "
+        f"with a two-sided error below {generator.MAX_SIMPLIFY_ERROR_MM} mm. The LV long axis is y "
+        "(apex at low y). The RV endocardium's septal side lies on the LV epicardium; the basal caps "
+        "of all four surfaces lie on one tilted (slightly domed) basal plane.",
+        "",
+        f"Shape parameters ({len(generator.PARAM_DISTRIBUTIONS)} continuous ones plus random low-frequency "
+        "surface perturbations) are drawn from clipped normal population distributions and accepted when "
+        "a coarse voxelisation gives volumes and length in the anatomical ranges.",
+        "",
+        "## Measured statistics (from the meshes, not from the parameters)",
+        "",
+        "All 44 hearts:",
+        "",
+        markdown_table(df),
+        "",
+        "The 4 test hearts:",
+        "",
+        markdown_table(test),
+        "",
+        "Volumes by the divergence theorem on the closed meshes; wall thicknesses are mean exact "
+        "distances from area-uniform endocardial samples to the epicardium, leaving out the basal caps "
+        "and, for the RV, the septum; the LV cavity diameter is twice the mean radius of the widest "
+        "2 mm short-axis slab of endocardial vertices.",
+        "",
+        "Regenerate this page with `python -m shapeuq.datasets.stats --out docs/cohort.md "
+        "--gallery docs/img/gallery_test.png` (builds the cohort first if it is not cached).",
+    ]
+    if gallery:
+        parts += ["", "## The test hearts", "",
+                  f"![test hearts: 3D views and mid short-axis cuts]({gallery})", "",
+                  "Top: endocardia solid, epicardia translucent (LV red, RV blue), long axis vertical. "
+                  "Bottom: the mid-ventricular short-axis cut, RV on the left, LV myocardium red, "
+                  "RV myocardium blue. `shapeuq show shape ID --out FILE.png` draws one heart with a "
+                  "long-axis cut as well."]
+    return "\n".join(parts) + "\n"
+
+
+if __name__ == "__main__":
+    import argparse
+    import os
+
+    ap = argparse.ArgumentParser(description="Write the cohort statistics page (and the test-heart gallery).")
+    ap.add_argument("--out", default="docs/cohort.md")
+    ap.add_argument("--gallery", default="docs/img/gallery_test.png")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    from shapeuq.datasets.cohort import get_shape, shape_ids
+    from shapeuq.datasets.render import render_gallery
+
+    render_gallery([get_shape(i, a.seed) for i in shape_ids("test", a.seed)], a.gallery)
+    rel = os.path.relpath(a.gallery, os.path.dirname(os.path.abspath(a.out)))
+    with open(a.out, "w") as fh:
+        fh.write(cohort_doc(a.seed, gallery=rel))
