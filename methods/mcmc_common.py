@@ -9,7 +9,7 @@ from __future__ import annotations
 import abc
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -97,7 +97,6 @@ class SamplerResult:
     divergences: int
     step_size: float
     num_steps: np.ndarray  # (chains, draws) leapfrog steps per sampling iteration
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def tree_depth_mean(self) -> float:
