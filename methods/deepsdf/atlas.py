@@ -141,7 +141,11 @@ class Atlas:
 
     # ---- meshing ----------------------------------------------------------------------------
     def default_bounds(self) -> np.ndarray:
-        """(2, 3) mm box of the normalised cube [-1, 1]^3, the region the atlas was trained on."""
+        """(2, 3) mm box of the training points (where the network was fitted; beyond it, it only
+        extrapolates), or the normalised cube [-1, 1]^3 for checkpoints that do not store it."""
+        box = self.meta["normalisation"].get("box_mm")
+        if box is not None:
+            return np.asarray(box, dtype=np.float64)
         return np.stack([self.center - self.scale, self.center + self.scale])
 
     def grid(self, z: np.ndarray, resolution: int = 128, bounds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -76,11 +76,15 @@ PROFILES: dict[str, TrainConfig] = {
 }
 
 
-def normalisation(samples: list[dict[str, np.ndarray]], margin: float) -> tuple[np.ndarray, float]:
-    """(center (3,), scale) so that every training point lies in [-1/margin, 1/margin]^3."""
+def normalisation(samples: list[dict[str, np.ndarray]], margin: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """(center (3,), scale, box (2, 3) mm) so that every training point lies in [-1/margin, 1/margin]^3.
+
+    `box` is the bounding box of the training points: the region where the network was fitted,
+    and so the default meshing region (outside it the network only extrapolates).
+    """
     pts = np.concatenate([np.asarray(s["points"], dtype=np.float64) for s in samples])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    return (lo + hi) / 2, float(margin * (hi - lo).max() / 2)
+    return (lo + hi) / 2, float(margin * (hi - lo).max() / 2), np.stack([lo, hi])
 
 
 def atlas_loss(net: SDFNet, x: torch.Tensor, s: torch.Tensor, z: torch.Tensor, latent_reg: float,
@@ -130,7 +134,7 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
         raise ValueError("no training shapes: the cohort's training split is empty")
     torch.manual_seed(seed)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
-    center, scale = normalisation(samples, config.box_margin)
+    center, scale, box = normalisation(samples, config.box_margin)
     xs, ss = [], []
     for smp in samples:
         pts, sdf = np.asarray(smp["points"], np.float32), np.asarray(smp["sdf"], np.float32)
@@ -180,7 +184,7 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
 
     def meta_now(epoch: int) -> dict[str, Any]:
         return {**(meta or {}), "config": {**cfg_dict, "sigma": config.sigma}, "seed": seed, "epoch": epoch,
-                "normalisation": {"center": center.tolist(), "scale": scale}, "history": history,
+                "normalisation": {"center": center.tolist(), "scale": scale, "box_mm": box.tolist()}, "history": history,
                 "train_seconds": time.perf_counter() - t0, "n_training_shapes": n_shapes,
                 "final_losses": terms}
 

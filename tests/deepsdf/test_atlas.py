@@ -145,3 +145,10 @@ def test_largest_interior_drops_spurious_blobs_and_refuses_open_sheets():
     np.testing.assert_array_equal(out[big < 0], vol[big < 0])
     with pytest.raises(ValueError, match="open"):
         largest_interior(x - 0.2, "rv_epi", box)  # a half space: the sheet leaves the box
+
+
+def test_default_mesh_box_is_the_training_region(toy_atlas):
+    from toy import toy_samples
+
+    pts = np.concatenate([s["points"] for s in toy_samples(6, n=2048)])
+    np.testing.assert_allclose(toy_atlas.default_bounds(), np.stack([pts.min(0), pts.max(0)]), rtol=1e-6)
