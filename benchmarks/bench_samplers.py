@@ -114,11 +114,12 @@ def main(argv: list[str] | None = None) -> int:
     import shapeuq.methods.laplace  # noqa: F401  (registers the methods)
     import shapeuq.methods.mcmc_numpyro  # noqa: F401
     import shapeuq.methods.mcmc_pyro  # noqa: F401
+    from shapeuq.core.types import MethodUnavailable
     from shapeuq.methods.deepsdf.atlas import load_atlas
 
     try:
         atlas = load_atlas(a.atlas)
-    except (FileNotFoundError, KeyError, ValueError) as exc:
+    except MethodUnavailable as exc:
         print(f"atlas {a.atlas!r} not available ({exc}); using 'tiny'", file=sys.stderr)
         atlas = load_atlas("tiny")
     PRIOR["prior"] = a.prior

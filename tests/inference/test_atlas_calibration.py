@@ -8,7 +8,7 @@ Prints ECE and R-hat so that `pytest -s` shows the numbers reported in the READM
 import numpy as np
 import pytest
 
-from shapeuq.core.types import Context
+from shapeuq.core.types import Context, MethodUnavailable
 
 pytestmark = pytest.mark.slow
 
@@ -28,7 +28,7 @@ def heart():
 
     try:
         atlas = load_atlas("default")
-    except (FileNotFoundError, KeyError, ValueError):
+    except MethodUnavailable:
         atlas = load_atlas("tiny")
     shape = get_shape(shape_ids("test")[0])
     obs = surface_points(shape, np.random.default_rng(0), n=200)
