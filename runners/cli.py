@@ -1,4 +1,4 @@
-"""The `shapeuq` command line: list, run, status, export, publish.
+"""The `shapeuq` command line: list, run, status, export, publish, show (and train-atlas).
 
 Every command accepts `--plugin MODULE` (repeatable) to import extra methods, datasets,
 scenarios or metrics registered by that module; entry points of group `shapeuq.methods`
@@ -143,6 +143,32 @@ def cmd_publish(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_show(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from shapeuq.core import registry as core
+    from shapeuq.datasets.render import render_shape
+    from shapeuq.runners.suite import tomllib
+
+    _discover(args)
+    shape = core.DATASETS.get(args.dataset).load(args.id)
+    observation = None
+    if args.scenario:
+        params = {}
+        for item in args.param:
+            key, sep, value = item.partition("=")
+            if not sep:
+                raise ValueError(f"--param {item!r}: write KEY=VALUE, e.g. n=300")
+            try:
+                params[key] = tomllib.loads(f"v = {value}")["v"]
+            except tomllib.TOMLDecodeError:
+                params[key] = value  # a bare word is a string
+        observation = core.SCENARIOS.get(args.scenario)(shape, np.random.default_rng(args.seed), **params)
+    render_shape(shape, args.out, observation=observation)
+    _log(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--plugin", action="append", metavar="MODULE",
@@ -190,6 +216,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", help="suite to publish (default: the last one run)")
     p.add_argument("--out", default="leaderboard", metavar="DIR", help="output folder (default: leaderboard/)")
     p.set_defaults(func=cmd_publish)
+
+    p = sub.add_parser("show", parents=[common], help="render a heart (and an observation) to a PNG",
+                       description="Render the four surfaces of a heart: a 3D view, a long-axis and a short-axis "
+                                   "cut; optionally with the points of an observation scenario.")
+    p.add_argument("what", choices=("shape",), help="what to show")
+    p.add_argument("id", help="shape id, e.g. test-0 (see `shapeuq list datasets`)")
+    p.add_argument("--out", required=True, metavar="FILE.png")
+    p.add_argument("--dataset", default="synthetic")
+    p.add_argument("--scenario", metavar="NAME", help="draw an observation of this scenario on the heart")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario parameter (repeatable; values parsed as TOML, e.g. n=300 normals='\"oracle\"')")
+    p.add_argument("--seed", type=int, default=0, help="observation seed")
+    p.set_defaults(func=cmd_show)
 
     for name, (module, help_) in EXTERNAL_COMMANDS.items():
         sub.add_parser(name, help=help_, add_help=False)
