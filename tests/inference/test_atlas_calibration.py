@@ -28,8 +28,8 @@ def heart():
 
     try:
         atlas = load_atlas("default")
-    except MethodUnavailable:
-        atlas = load_atlas("tiny")
+    except MethodUnavailable as exc:  # the tiny atlas cannot mesh a heart closed: no mesh nodes to score
+        pytest.skip(f"needs the trained default atlas: {exc}")
     shape = get_shape(shape_ids("test")[0])
     obs = surface_points(shape, np.random.default_rng(0), n=200)
     return atlas, shape, obs
