@@ -38,9 +38,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lr", type=float, default=0.01)
     p.add_argument("--prior", default="paper")
     p.add_argument("--distance-points", type=int, default=20000, help="area-uniform samples per mesh for CD/HD")
-    p.add_argument("--shapes", type=int, default=4, help="how many test hearts")
+    p.add_argument("--ids", default=None, help="comma-separated test heart ids (default: all test hearts)")
+    p.add_argument("--table", nargs="+", default=None, metavar="JSON",
+                   help="only print the table of earlier --out files (e.g. runs split over processes)")
     p.add_argument("--out", default=None, help="write the per-surface numbers as JSON")
     a = p.parse_args(argv)
+    if a.table:
+        rows = [r for path in a.table for r in json.load(open(path))]
+        print_table(rows, a)
+        return 0
 
     import torch
 
@@ -55,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     method = DeepSDFMAP(DeepSDFMAP.make_params({"n_inits": a.inits, "steps": a.steps, "lr": a.lr, "prior": a.prior,
                                                 "mesh_resolution": a.resolution}))
     rows = []
-    for k, sid in enumerate(cohort.shape_ids("test")[: a.shapes]):
+    ids = a.ids.split(",") if a.ids else cohort.shape_ids("test")
+    for sid in ids:
+        k = cohort.shape_ids("test").index(sid)
         shape = cohort.get_shape(sid)
         for case, surfaces in (("all four", (0, 1, 2, 3)), ("LV only", (0, 1))):
             rng = np.random.default_rng(np.random.SeedSequence([2026, k, len(surfaces)]))
@@ -75,8 +83,19 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(f"{sid:7s} {case:9s} fit {fit_s:5.1f} s  CD " +
                   "  ".join(f"{n} {row['cd_' + n]:.2f}" for n in SURFACES) + " mm", file=sys.stderr)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(rows, f, indent=1)
+    print_table(rows, a)
+    return 0
+
+
+def print_table(rows: list[dict], a: argparse.Namespace) -> None:
+    from shapeuq.core.types import SURFACES
+
     print(f"\natlas {a.atlas}: MAP from {a.n_points} noise-free points, {a.inits} inits x {a.steps} Adam steps "
-          f"(lr {a.lr}), meshes {a.resolution}^3; CD = unsquared symmetric Chamfer, HD = Hausdorff, mm")
+          f"(lr {a.lr}), meshes {a.resolution}^3, {len(rows) // 2} test hearts; CD = unsquared symmetric "
+          "Chamfer, HD = Hausdorff, mm, mean over hearts")
     print(f"| case | {' | '.join('CD ' + n for n in SURFACES)} | mean CD | {' | '.join('HD ' + n for n in SURFACES)} |")
     print("|---" * (2 + 2 * len(SURFACES)) + "|")
     for case in ("all four", "LV only"):
@@ -85,10 +104,6 @@ def main(argv: list[str] | None = None) -> int:
         hd = [np.mean([r[f"hd_{n}"] for r in sel]) for n in SURFACES]
         print(f"| {case} | {' | '.join(f'{v:.2f}' for v in cd)} | {np.mean(cd):.2f} | "
               f"{' | '.join(f'{v:.2f}' for v in hd)} |")
-    if a.out:
-        with open(a.out, "w") as f:
-            json.dump(rows, f, indent=1)
-    return 0
 
 
 if __name__ == "__main__":
