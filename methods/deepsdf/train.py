@@ -244,12 +244,12 @@ def cohort_samples(config: TrainConfig, cohort_seed: int = 0, jobs: int = 2
     ids = list(cohort.shape_ids("train", cohort_seed))
     if config.max_shapes:
         ids = ids[: config.max_shapes]
-    todo = [(i, cohort_seed, config.samples_near, config.samples_uniform) for i in ids]
+    jobs_args = [(i, cohort_seed, config.samples_near, config.samples_uniform) for i in ids]
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            samples = list(pool.map(_samples_of, todo))
+            samples = list(pool.map(_samples_of, jobs_args))
     else:
-        samples = [_samples_of(t) for t in todo]
+        samples = [_samples_of(t) for t in jobs_args]
     info = {"ids": ids, "seed": cohort_seed, "version": cohort.COHORT_VERSION,
             "samples_near": config.samples_near, "samples_uniform": config.samples_uniform}
     return samples, {"cohort": info}
