@@ -22,8 +22,13 @@ bench: $(STAMP)
 	$(VENV)/bin/shapeuq run default --jobs $(JOBS)
 	$(VENV)/bin/shapeuq publish --suite default
 
+# Speed and memory benchmarks (ratios measured in one run; not part of make test).
 benchmarks: $(STAMP)
-	$(PY) -m pytest benchmarks -q -p no:randomly --benchmark-only
+	$(PY) -m pytest benchmarks/test_metrics_bench.py -q --benchmark-only
+	$(PY) benchmarks/bench_datasets.py
+	$(PY) benchmarks/bench_atlas.py --atlas default
+	$(PY) benchmarks/bench_baselines.py
+	$(PY) benchmarks/bench_samplers.py
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

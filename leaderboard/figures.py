@@ -155,11 +155,14 @@ def certainty_slices(rows: list[dict], out: Path, load: Callable[[str], dict], m
     for ax, r in zip(axes[0], panels):
         cert = load(r["artifacts"]["rv_certainty_slice"])
         truth = load(r["artifacts"]["rv_true_sdf_slice"]) if "rv_true_sdf_slice" in r["artifacts"] else None
-        ext = r["diagnostics"].get("slice_extent_mm") or [0, cert.shape[1], 0, cert.shape[0]]
+        ext_y = (load(r["artifacts"]["rv_slice_extent_mm"]) if "rv_slice_extent_mm" in r["artifacts"]
+                 else np.array([0, cert.shape[1], 0, cert.shape[0], np.nan]))
+        ext = [float(v) for v in ext_y[:4]]
         im = ax.imshow(cert, origin="lower", extent=ext, cmap="magma", vmin=0, vmax=1)
         if truth is not None:
             ax.contour(truth, levels=[0], origin="lower", extent=ext, colors="cyan", linewidths=1)
-        ax.set(title=f"{_label(r)}\n{r['shape']}", xlabel="x [mm]", ylabel="y [mm]")
+        ax.set(title=f"{_label(r)}, {r['shape']}\nshort-axis slice y = {ext_y[4]:.0f} mm", xlabel="x [mm]",
+               ylabel="z [mm]")
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="fraction of samples with |SDF_RV| < h")
     fig.suptitle("RV certainty from LV points only (cyan: true RV endocardium)")
     fig.savefig(out, bbox_inches="tight")

@@ -27,9 +27,9 @@ class Experiment:
     metric_options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def metric_names(self) -> tuple[str, ...]:
-        """The metric functions to run: the listed ones, or all built-in ones if none are listed."""
+        """The metric functions to run: the listed ones, or every one of `shapeuq.metrics` if none are listed."""
         names = self.metrics or tuple(n for n in METRIC_FUNCTIONS.names()
-                                      if getattr(METRIC_FUNCTIONS.get(n), "__module__", "").startswith("shapeuq."))
+                                      if getattr(METRIC_FUNCTIONS.get(n), "__module__", "").startswith("shapeuq.metrics."))
         for name in names:
             METRIC_FUNCTIONS.get(name)  # unknown names raise a RegistryError listing the known ones
         unknown = sorted(set(self.metric_options) - set(names))
@@ -57,7 +57,7 @@ RECONSTRUCTION = register(Experiment(
 # Mesh-based metrics run at MESH_RESOLUTION (the paper: 128^3) and score at most CALIBRATION_POINTS
 # mesh nodes per surface, so that a cell's scoring stays a few seconds on one core.
 MESH_RESOLUTION = 64
-CALIBRATION_POINTS = 1000
+CALIBRATION_POINTS = 500
 _MESH = {"resolution": MESH_RESOLUTION}
 _CAL = {"resolution": MESH_RESOLUTION, "max_points": CALIBRATION_POINTS}
 

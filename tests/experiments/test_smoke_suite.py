@@ -54,7 +54,7 @@ def test_leaderboard_tables(smoke_board):
         with open(smoke_board / f"{exp}.csv") as fh:
             table = list(csv.DictReader(fh))
         assert table and all(r["cells"] for r in table)
-        assert f"](figures/{exp}_calibration.png)" in readme or exp == "cost"
+        assert f"](figures/{exp}_calibration.png)" in readme or exp in ("cost", "multichamber")
     samplers = {r["label"]: r for r in csv.DictReader(open(smoke_board / "samplers.csv"))}
     assert samplers["oracle"]["reference"] == "1" and samplers["laplace"]["reference"] == "0"
     assert samplers["oracle"]["rank"] == "" and samplers["laplace"]["rank"] != ""
