@@ -147,11 +147,15 @@ def noise_scatter(rows: list[dict], out: Path) -> Path | None:
 
 def certainty_slices(rows: list[dict], out: Path, load: Callable[[str], dict], max_panels: int = 4) -> Path | None:
     """The paper's Fig. 3: RV certainty map on a slice, with the true RV contour."""
-    panels = [r for r in rows if "rv_certainty_slice" in r.get("artifacts", {})][:max_panels]
+    with_map = [r for r in rows if "rv_certainty_slice" in r.get("artifacts", {})]
+    # sample-based methods first (their maps are graded); one point estimate for contrast
+    sampled = [r for r in with_map if r["method"] != "deepsdf-map"]
+    point = [r for r in with_map if r["method"] == "deepsdf-map"]
+    panels = (sampled[: max_panels - 1] + point[:1]) if sampled else point[:max_panels]
     if not panels:
         return None
     plt = _plt()
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.3 * len(panels), 3.3), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.4 * len(panels), 3.9), squeeze=False)
     for ax, r in zip(axes[0], panels):
         cert = load(r["artifacts"]["rv_certainty_slice"])
         truth = load(r["artifacts"]["rv_true_sdf_slice"]) if "rv_true_sdf_slice" in r["artifacts"] else None
@@ -164,7 +168,7 @@ def certainty_slices(rows: list[dict], out: Path, load: Callable[[str], dict], m
         ax.set(title=f"{_label(r)}, {r['shape']}\nshort-axis slice y = {ext_y[4]:.0f} mm", xlabel="x [mm]",
                ylabel="z [mm]")
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="fraction of samples with |SDF_RV| < h")
-    fig.suptitle("RV certainty from LV points only (cyan: true RV endocardium)")
+    fig.suptitle("RV certainty from LV points only (cyan: true RV endocardium)", y=1.02)
     fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out

@@ -49,7 +49,8 @@ def sparsity(rows) -> Finding:
     r_std, _ = _trend(lv, std)
     means = ", ".join(f"{20 * int(v)} pts: {err[lv == v].mean():.2f} mm / {std[lv == v].mean():.2f} mm"
                       for v in np.unique(lv))
-    verdict = "agrees" if r_err < 0 and r_std < 0 else "disagrees"
+    verdict = ("agrees" if max(r_err, r_std) <= -0.3 else
+               "partly agrees (weak trend)" if r_err < 0 and r_std < 0 else "disagrees")
     return Finding("sparsity", claim, verdict,
                    f"Spearman rho(points, |SDF| at nodes) = {r_err:.2f}, rho(points, std) = {r_std:.2f}; "
                    f"mean error / std per level: {means}.")

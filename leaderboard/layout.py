@@ -65,9 +65,10 @@ LAYOUTS: dict[str, Layout] = {
         "ece",
         (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE,
          "SPSR and BSSD need oriented normals (oracle or estimated with open3d); neither implicit is a "
-         "distance: `spsr`/`bssd` score the raw implicit's std, `spsr-dist`/`bssd-dist` divide mean and std by "
-         "|grad mean| to express them in mm. ece_on_spsr_nodes: the method's predictive on the nodes of SPSR's "
-         "mean mesh of the same observation, as the paper compares."),
+         "distance: ece/crps score the raw implicit and its std (as the paper does), ece_dist/crps_dist divide "
+         "mean and std by |grad mean| to express them in mm (the methods `spsr-dist`/`bssd-dist` do the same). "
+         "ece_on_spsr_nodes: each method's predictive on the nodes of SPSR's mean mesh (a 32^3 SPSR fit of the "
+         "same observation), as the paper compares."),
         "Uncertainty-aware surface reconstruction without a shape prior, on the same observations."),
     "noise": Layout(
         "Noise (the paper's Fig. 5)",
