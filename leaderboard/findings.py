@@ -112,5 +112,4 @@ CHECKS = (sparsity, samplers, noise, baselines)
 def findings(rows) -> list[Finding]:
     """Every check whose experiment has rows."""
     present = {r["experiment"] for r in rows}
-    wanted = {"sparsity": "sparsity", "samplers": "samplers", "noise": "noise", "baselines": "baselines"}
-    return [check(rows) for check in CHECKS if wanted[check.__name__] in present]
+    return [check(rows) for check in CHECKS if check.__name__ in present]

@@ -87,8 +87,8 @@ def _table(sec: Section, index: int) -> str:
             f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")
 
 
-def render_html(title: str, sections: list[Section], provenance: dict[str, str],
-                intro: str = "", figures: list[Path] | None = None, findings: list[str] = ()) -> str:
+def render_html(title: str, sections: list[Section], provenance: list[str], intro: str = "",
+                findings: list[str] = ()) -> str:
     """The whole page as a string (write it to leaderboard/index.html)."""
     parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
              f"<style>{_STYLE}</style></head><body><h1>{html.escape(title)}</h1>"]
@@ -107,10 +107,7 @@ def render_html(title: str, sections: list[Section], provenance: dict[str, str],
             parts.append("<div class='notes'>" + "".join(f"<p>{html.escape(n)}</p>" for n in sec.notes) + "</div>")
         if sec.figures:
             parts.append("<div class='figs'>" + "".join(_img(f) for f in sec.figures if Path(f).exists()) + "</div>")
-    if figures:
-        parts.append("<h2>Figures</h2><div class='figs'>" + "".join(_img(f) for f in figures if Path(f).exists())
-                     + "</div>")
-    prov = "".join(f"<div><b>{html.escape(k)}</b>: {html.escape(str(v))}</div>" for k, v in provenance.items())
+    prov = "".join(f"<div>{html.escape(line)}</div>" for line in provenance)
     parts.append(f"<h2 id='provenance'>Provenance</h2><div class='prov'>{prov}</div>")
     parts.append(f"<script>{_SCRIPT}</script></body></html>")
     return "\n".join(parts)

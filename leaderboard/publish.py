@@ -43,7 +43,6 @@ class TableRow:
     n_ok: int
     n_cells: int
     values: dict[str, Summary]
-    statuses: dict[str, int] = field(default_factory=dict)
     reasons: list[str] = field(default_factory=list)
     rank: int | None = None
 
@@ -133,7 +132,7 @@ def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> di
             table.rows.append(TableRow(
                 label=label, method=rows[0]["method"], scenario=scenario, reference=rows[0]["reference"],
                 n_ok=len(ok), n_cells=len(rows), values=values,
-                statuses=dict(Counter(r["status"] for r in rows)), reasons=_reasons(rows)))
+                reasons=_reasons(rows)))
         _assign_ranks(table)
         tables[exp] = table
     return tables
@@ -358,11 +357,10 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
     written.append(readme)
     if html:
         page = out_dir / "index.html"
-        prov_html = {k: (", ".join(f"{a}: {b}" for a, b in v.items()) if isinstance(v, dict) else
-                         ", ".join(map(str, v)) if isinstance(v, list) else v) for k, v in prov.items()}
         intro = ("Methods as rows, metrics as columns (units in brackets, arrows: better direction); "
                  "click a header to sort. Reference rows know the ground truth.")
-        page.write_text(render_html("shapeuq leaderboard", _html_sections(tables, made), prov_html, intro=intro,
+        page.write_text(render_html("shapeuq leaderboard", _html_sections(tables, made),
+                                    [line.lstrip("- ") for line in provenance_lines(prov)], intro=intro,
                                     findings=[f.markdown().lstrip("- ").replace("**", "") for f in found]))
         written.append(page)
     return written

@@ -13,7 +13,7 @@ def _page(tmp_path: Path) -> Path:
     sec2 = Section(title="cost", headers=["method", "runtime [s] ↓"], rows=[["a", "3"], ["b", "1"]],
                    sort_keys=[["a", 3.0], ["b", 1.0]])
     out = tmp_path / "index.html"
-    out.write_text(render_html("shapeuq leaderboard", [sec, sec2], {"suite": "test", "git": "abc"}))
+    out.write_text(render_html("shapeuq leaderboard", [sec, sec2], ["suite: test", "git revision: abc"]))
     return out
 
 
