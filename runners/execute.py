@@ -22,7 +22,7 @@ from shapeuq.core import registry as core
 from shapeuq.runners.cell import base_result, now
 from shapeuq.runners.store import STATUSES, Store
 from shapeuq.runners.suite import Cell
-from shapeuq.runners.worker import WorkerProcess
+from shapeuq.runners.worker import WorkerProcess, cpu_slots
 
 OnResult = Callable[[Cell, dict[str, Any]], None]
 
@@ -42,7 +42,7 @@ def timeout_result(cell: Cell) -> dict[str, Any]:
 def run_local(cells: list[Cell], on_result: OnResult, jobs: int) -> None:
     """Run cells on `jobs` persistent worker processes; call on_result(cell, result) for each."""
     pending = list(reversed(cells))
-    workers = [WorkerProcess() for _ in range(max(1, min(jobs, len(cells))))]
+    workers = [WorkerProcess(cpu) for cpu in cpu_slots(max(1, min(jobs, len(cells))))]
     try:
         while pending or any(w.busy for w in workers):
             for i, w in enumerate(workers):
@@ -51,7 +51,7 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int) -> None:
                         w.submit(pending[-1])
                     except (BrokenPipeError, OSError):  # died while idle: replace it, keep the cell
                         w.kill()
-                        workers[i] = WorkerProcess()
+                        workers[i] = WorkerProcess(w.cpu)
                         continue
                     pending.pop()
             busy = [w for w in workers if w.busy]
@@ -80,7 +80,7 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int) -> None:
 
 def _replace(workers: list[WorkerProcess], dead: WorkerProcess) -> None:
     dead.kill()
-    workers[workers.index(dead)] = WorkerProcess()
+    workers[workers.index(dead)] = WorkerProcess(dead.cpu)
 
 
 _THREAD = threading.local()

@@ -24,13 +24,40 @@ THREAD_ENV = {
     "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
     "TF_NUM_INTRAOP_THREADS": "1", "TF_NUM_INTEROP_THREADS": "1",
 }
+CPU_ENV = "SHAPEUQ_WORKER_CPU"  # the core a local worker pins itself to (set by the parent)
+
+
+def cpu_slots(jobs: int) -> list[int | None]:
+    """The core of each of `jobs` local workers: one core each while there are enough, else None.
+
+    Pinning is what actually keeps XLA to one core (its thread pool is sized by the affinity mask;
+    XLA_FLAGS alone do not stop it from using every core) and keeps two workers off each other's core.
+    """
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return [None] * jobs
+    return [cpus[i] for i in range(jobs)] if jobs <= len(cpus) else [None] * jobs
+
+
+def pin_to_cpu() -> None:
+    """Restrict this process to the core named by the parent (before jax or torch start threads)."""
+    cpu = os.environ.get(CPU_ENV)
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(0, {int(cpu)})
+        except OSError:  # the core went away (cgroup change): run unpinned
+            pass
 IMPORT_GRACE_S = 300.0  # time allowed for a cell's imports before its own timeout starts
 
 
-def worker_env() -> dict[str, str]:
-    """The parent's environment plus one-thread pinning and the parent's sys.path."""
+def worker_env(cpu: int | None = None) -> dict[str, str]:
+    """The parent's environment plus one-thread pinning (and the core, if any) and the parent's sys.path."""
     env = dict(os.environ)
     env.update(THREAD_ENV)
+    env.pop(CPU_ENV, None)
+    if cpu is not None:
+        env[CPU_ENV] = str(cpu)
     if "XLA_FLAGS" in os.environ and "xla_cpu_multi_thread_eigen" not in os.environ["XLA_FLAGS"]:
         env["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {THREAD_ENV['XLA_FLAGS']}"
     paths = [p for p in sys.path if p and os.path.isdir(p)]
@@ -41,12 +68,13 @@ def worker_env() -> dict[str, str]:
 class WorkerProcess:
     """A child process that runs cells one at a time; the parent enforces timeouts by killing it."""
 
-    def __init__(self) -> None:
+    def __init__(self, cpu: int | None = None) -> None:
+        self.cpu = cpu
         c_read, p_write = os.pipe()
         p_read, c_write = os.pipe()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "shapeuq.runners.worker", str(c_read), str(c_write)],
-            pass_fds=(c_read, c_write), env=worker_env(), stdin=subprocess.DEVNULL,
+            pass_fds=(c_read, c_write), env=worker_env(cpu), stdin=subprocess.DEVNULL,
         )
         os.close(c_read)
         os.close(c_write)
@@ -122,6 +150,7 @@ def _die_with_parent() -> None:
 
 
 def main(read_fd: int, write_fd: int) -> None:
+    pin_to_cpu()
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     rx = Connection(read_fd, writable=False)

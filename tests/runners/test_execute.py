@@ -164,3 +164,21 @@ def test_dask_two_workers_gives_the_same_rows_as_local(fault_run, tmp_path):
     assert counts == {"ok": 6, "failed": 6, "timeout": 2, "skipped": 0}
     local = comparable(r for r in local_rows if r["method_label"] in keep)
     assert comparable(dask_rows) == local
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="core pinning is Linux-only")
+def test_local_workers_are_pinned_one_core_each():
+    """Each local worker runs on its own core (what keeps XLA's thread pool to one core)."""
+    from shapeuq.runners.worker import WorkerProcess, cpu_slots
+
+    cpus = sorted(os.sched_getaffinity(0))
+    slots = cpu_slots(len(cpus))
+    assert slots == cpus and cpu_slots(len(cpus) + 1) == [None] * (len(cpus) + 1)
+    w = WorkerProcess(cpus[-1])
+    try:
+        deadline = time.monotonic() + 20
+        while os.sched_getaffinity(w.proc.pid) != {cpus[-1]} and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert os.sched_getaffinity(w.proc.pid) == {cpus[-1]}
+    finally:
+        w.kill()
