@@ -7,6 +7,9 @@ eigenvalue to at least the smallest eigenvalue of the prior precision: the curva
 alone guarantees. Samples come from the equal-weight mixture (the paper) or, with
 weights="evidence" (beyond the paper), from the mixture weighted by each component's Laplace
 evidence exp(-U(z_m)) det(H_m)^(-1/2).
+
+With infer_noise (as for the samplers) the MAPs, Hessians and Gaussians live in theta = (z, u),
+zeta^2 = 10 sigmoid(u) ~ U(0, 10): the same joint potential the samplers draw from.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import numpy as np
 
 from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Method, Observation
-from shapeuq.methods.deepsdf.posterior import LIKELIHOODS, PRIORS, TorchPosterior, prior_factor
+from shapeuq.methods.deepsdf.posterior import (LIKELIHOODS, PRIORS, JointNoisePosterior, TorchPosterior, prior_factor,
+                                               zeta2_from_unconstrained, zeta2_to_unconstrained)
 
 WEIGHTS = ("equal", "evidence")
 
@@ -61,15 +65,19 @@ class LaplaceComponents:
         return self.means[comp] + np.einsum("nij,nj->ni", self.eigvecs[comp], eps)
 
 
-def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray) -> LaplaceComponents:
-    """Hessians of the potential at the MAPs (M, D), repaired to be positive definite (see module doc)."""
+def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray, infer_noise: bool = False) -> LaplaceComponents:
+    """Hessians of the potential at the MAPs (M, P), repaired to be positive definite (see module doc).
+
+    P = D, or D + 1 with infer_noise: then the rows are theta = (z, u) and the joint potential is used.
+    """
     import torch
     from torch.func import hessian
 
     _, w = prior_factor(posterior.atlas, posterior.prior, posterior.sigma)
     floor = float(np.linalg.eigvalsh(w.T @ w).min())
     z = torch.as_tensor(np.asarray(z_maps), dtype=torch.float32)
-    hess = hessian(lambda zz: posterior.potential(zz))
+    target = JointNoisePosterior(posterior) if infer_noise else posterior
+    hess = hessian(lambda zz: target.potential(zz))
     vals, vecs, pots, repaired = [], [], [], 0
     for zm in z:
         h = hess(zm).detach().numpy().astype(np.float64)
@@ -78,7 +86,7 @@ def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray) -> Laplace
         vals.append(np.maximum(lam, floor))
         vecs.append(v)
         with torch.no_grad():
-            pots.append(float(posterior.potential(zm)))
+            pots.append(float(target.potential(zm)))
     return LaplaceComponents(np.asarray(z_maps, dtype=np.float64), np.stack(vals), np.stack(vecs),
                              np.asarray(pots), repaired)
 
@@ -86,8 +94,9 @@ def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray) -> Laplace
 @dataclass(frozen=True)
 class LaplaceParams:
     """n_maps Adam MAPs (map_steps, map_lr) from `init` draws ("data" or "prior"); `samples` draws
-    from the mixture; weights "equal" (paper) or "evidence"; the posterior's zeta2 (mm^2), prior,
-    sigma and likelihood; n_predictive draws feed the predictive."""
+    from the mixture; weights "equal" (paper) or "evidence"; the posterior's zeta2 (mm^2; with
+    infer_noise its starting value), prior, sigma and likelihood; n_predictive draws feed the
+    predictive, "latent" or "observation" (see `mcmc_common.MCMCParams`)."""
 
     n_maps: int = 20
     map_steps: int = 300
@@ -99,9 +108,13 @@ class LaplaceParams:
     prior: str = "paper"
     sigma: float | None = None
     likelihood: str = "mean"
+    infer_noise: bool = False
     n_predictive: int = 200
+    predictive: str = "latent"
 
     def validate(self) -> None:
+        from shapeuq.methods.mcmc_common import check_predictive
+
         if self.n_maps < 1 or self.samples < 1 or self.map_steps < 1 or self.n_predictive < 1:
             raise ValueError("n_maps, samples, map_steps and n_predictive must be >= 1")
         if self.init not in ("data", "prior"):
@@ -112,6 +125,9 @@ class LaplaceParams:
             raise ValueError(f"prior must be one of {PRIORS} and likelihood one of {LIKELIHOODS}")
         if not self.zeta2 > 0:
             raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
+        if self.infer_noise:
+            zeta2_to_unconstrained(self.zeta2)
+        check_predictive(self.predictive)
 
 
 @method("laplace")
@@ -133,7 +149,7 @@ class Laplace(Method):
 
         from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
         from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
-        from shapeuq.methods.mcmc_common import thin_pooled
+        from shapeuq.methods.mcmc_common import predictive_noise, split_noise, thin_pooled
 
         self.check(observation, context)
         p = self.params
@@ -142,22 +158,32 @@ class Laplace(Method):
         post = TorchPosterior(atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma, likelihood=p.likelihood)
         t0 = time.perf_counter()
         z0 = initial_codes(atlas, p.n_maps, rng, kind=p.init, prior=p.prior, sigma=p.sigma)
-        _, all_z, _ = fit_map(post, torch.as_tensor(z0), p.map_steps, p.map_lr)
+        if p.infer_noise:
+            z0 = np.concatenate([z0, np.full((p.n_maps, 1), zeta2_to_unconstrained(p.zeta2), np.float32)], axis=1)
+        target = JointNoisePosterior(post) if p.infer_noise else post
+        _, all_z, _ = fit_map(target, torch.as_tensor(z0), p.map_steps, p.map_lr)
         t1 = time.perf_counter()
         map_evals = post.n_evals
-        comps = laplace_components(post, all_z.numpy())
+        comps = laplace_components(post, all_z.numpy(), infer_noise=p.infer_noise)
         t2 = time.perf_counter()
-        draws = comps.sample(p.samples, rng, p.weights).astype(np.float32)
+        draws, zeta2 = split_noise(comps.sample(p.samples, rng, p.weights)[None], p.infer_noise)
         w = comps.weights(p.weights)
         best = int(np.argmin(comps.values))
         diagnostics = {
-            "grad_evals": int(map_evals + p.n_maps * atlas.latent_dim),
+            "grad_evals": int(map_evals + p.n_maps * all_z.shape[1]),
             "map_s": t1 - t0, "hessian_s": t2 - t1, "warmup_s": t2 - t0, "sampling_s": time.perf_counter() - t2,
             "n_repaired_hessians": comps.n_repaired,
             "weights_ess": float(1.0 / np.sum(w * w)),
             "map_potential_min": float(comps.values.min()), "map_potential_max": float(comps.values.max()),
         }
-        artifacts = {"latent_samples": draws[None], "map_latents": comps.means.astype(np.float32),
+        artifacts = {"latent_samples": draws, "map_latents": comps.means[:, :atlas.latent_dim].astype(np.float32),
                      "map_potentials": comps.values, "mixture_weights": w}
-        return LatentReconstruction(atlas, thin_pooled(draws[None], p.n_predictive), z_mesh=comps.means[best],
-                                    diagnostics=diagnostics, artifacts=artifacts)
+        if zeta2 is not None:
+            artifacts["zeta2_samples"] = zeta2
+            artifacts["map_zeta2"] = zeta2_from_unconstrained(comps.means[:, -1])
+            diagnostics["zeta2_mean"] = float(zeta2.mean())
+            diagnostics["zeta2_std"] = float(zeta2.std(ddof=1)) if zeta2.size > 1 else 0.0
+        noise = predictive_noise(p, None if zeta2 is None else thin_pooled(zeta2[..., None], p.n_predictive)[:, 0])
+        return LatentReconstruction(atlas, thin_pooled(draws, p.n_predictive),
+                                    z_mesh=comps.means[best, :atlas.latent_dim],
+                                    diagnostics=diagnostics, artifacts=artifacts, noise_var=noise)

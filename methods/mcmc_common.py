@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core.types import Context, Method, Observation
-from shapeuq.methods.deepsdf.posterior import (LIKELIHOODS, PRIORS, TorchPosterior, zeta2_from_unconstrained,
-                                               zeta2_to_unconstrained)
+from shapeuq.methods.deepsdf.posterior import (LIKELIHOODS, PREDICTIVES, PRIORS, JointNoisePosterior, TorchPosterior,
+                                               zeta2_from_unconstrained, zeta2_to_unconstrained)
 
 INITS = ("prior", "data", "map")
 
@@ -30,6 +30,8 @@ class MCMCParams:
     init: chain starting points, "prior" or "data" draws, or "map" (see `initial_points`).
     zeta2: the noise variance in mm^2 (fixed unless infer_noise; then its initial value).
     n_predictive: posterior draws (thinned evenly over the pooled chains) used by the predictive.
+    predictive: "latent" (the paper: S(x, z) over the draws) or "observation" (plus N(0, zeta^2) of
+        each draw, the model's posterior predictive; see `posterior.PREDICTIVES`).
     """
 
     chains: int = 4
@@ -44,6 +46,7 @@ class MCMCParams:
     target_accept: float = 0.8
     step_size: float = 1.0
     n_predictive: int = 200
+    predictive: str = "latent"
     map_steps: int = 200
     map_lr: float = 0.05
 
@@ -64,6 +67,21 @@ class MCMCParams:
             raise ValueError(f"target_accept must lie in (0, 1), got {self.target_accept}")
         if self.n_predictive < 1:
             raise ValueError("n_predictive must be >= 1")
+        check_predictive(self.predictive)
+
+
+def check_predictive(predictive: str) -> None:
+    if predictive not in PREDICTIVES:
+        raise ValueError(f"predictive must be one of {PREDICTIVES} ('latent': the paper's S(x, z) over the "
+                         f"draws; 'observation': plus the noise N(0, zeta^2)), got {predictive!r}")
+
+
+def predictive_noise(params: Any, zeta2: np.ndarray | None) -> np.ndarray | float | None:
+    """The noise variance each predictive draw carries: None for "latent", else its zeta^2 draw
+    (noise inference) or the fixed zeta^2."""
+    if params.predictive == "latent":
+        return None
+    return params.zeta2 if zeta2 is None else zeta2
 
 
 @dataclass(frozen=True)
@@ -121,20 +139,22 @@ def initial_points(posterior: TorchPosterior, params: MCMCParams, rng: np.random
 
     "prior": draws from the posterior's prior; "data": draws from the data prior (the training
     latents' mean and shrunk covariance); "map": Adam MAPs (`map_steps`, `map_lr`) started at data
-    draws. With noise inference the last coordinate is the unconstrained u of `params.zeta2`.
+    draws. With noise inference the last coordinate is the unconstrained u of `params.zeta2` (for
+    "map" the joint MAP of (z, u)).
     """
     from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
 
     atlas = posterior.atlas
     kind = "prior" if params.init == "prior" else "data"
     z0 = initial_codes(atlas, params.chains, rng, kind=kind, prior=params.prior, sigma=params.sigma)
+    if params.infer_noise:
+        z0 = np.concatenate([z0, np.full((params.chains, 1), zeta2_to_unconstrained(params.zeta2))], axis=1)
     if params.init == "map":
         import torch
 
-        _, all_z, _ = fit_map(posterior, torch.as_tensor(z0), params.map_steps, params.map_lr)
+        target = JointNoisePosterior(posterior) if params.infer_noise else posterior
+        _, all_z, _ = fit_map(target, torch.as_tensor(z0, dtype=torch.float32), params.map_steps, params.map_lr)
         z0 = all_z.numpy()
-    if params.infer_noise:
-        z0 = np.concatenate([z0, np.full((params.chains, 1), zeta2_to_unconstrained(params.zeta2))], axis=1)
     return z0.astype(np.float32)
 
 
@@ -193,6 +213,7 @@ def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerR
         artifacts["zeta2_samples"] = zeta2
         diagnostics["zeta2_mean"] = float(zeta2.mean())
         diagnostics["zeta2_std"] = float(zeta2.std(ddof=1)) if zeta2.size > 1 else 0.0
+    noise = predictive_noise(params, None if zeta2 is None else thin_pooled(zeta2[..., None], params.n_predictive)[:, 0])
     return LatentReconstruction(atlas, thin_pooled(latents, params.n_predictive),
                                 z_mesh=latents.reshape(-1, latents.shape[-1]).mean(0),
-                                diagnostics=diagnostics, artifacts=artifacts)
+                                diagnostics=diagnostics, artifacts=artifacts, noise_var=noise)

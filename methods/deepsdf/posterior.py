@@ -28,6 +28,10 @@ from shapeuq.core.types import Observation
 
 LIKELIHOODS = ("mean", "sum")
 PRIORS = ("paper", "data")
+# What a sampled reconstruction's predictive is: "latent" (the paper: S(x, z) over the draws z) or
+# "observation" (the model's posterior predictive of a signed-distance value, S(x, z) + N(0, zeta^2)
+# with each draw's zeta^2: the noise term of eq. (7) then carries what the atlas cannot represent).
+PREDICTIVES = ("latent", "observation")
 ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2
 
 
@@ -142,6 +146,16 @@ class TorchPosterior:
         return self.potential(z, zeta2) + 0.5 * n * torch.log(zeta2) - log_jac
 
 
+class JointNoisePosterior:
+    """`posterior` seen as a function of theta = (z, u) (its `potential_noise`), for `fit_map`."""
+
+    def __init__(self, posterior: TorchPosterior):
+        self.posterior = posterior
+
+    def potential(self, theta):
+        return self.posterior.potential_noise(theta)
+
+
 def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior: str = "paper",
                   sigma: float | None = None, likelihood: str = "mean",
                   infer_noise: bool = False) -> Callable:
@@ -150,15 +164,29 @@ def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior:
     infer_noise=False: `fn(z, zeta2=None)` (zeta2 defaults to the given one; may be traced).
     infer_noise=True: `fn(theta)` with theta = (z, u), the joint potential of `potential_noise`.
     """
+    fn, data = jax_potential_of_data(atlas, observation, zeta2, prior, sigma, likelihood, infer_noise)
+    if infer_noise:
+        return lambda theta: fn(theta, data)
+    return lambda z, zeta2=None: fn(z, data, zeta2)
+
+
+def jax_potential_of_data(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior: str = "paper",
+                          sigma: float | None = None, likelihood: str = "mean",
+                          infer_noise: bool = False) -> tuple[Callable, tuple]:
+    """(fn(theta, data), data): `jax_potential` with the observation as an argument, not a constant.
+
+    A jitted program over `fn` then depends on the observation's size only, so NumPyro compiles
+    it once for every observation of that size (`jit_model_args`) and JAX's persistent cache can
+    serve it to later processes; the atlas weights stay compile-time constants.
+    """
     import jax
     import jax.numpy as jnp
 
     _check(prior, likelihood)
     if len(observation) == 0:
         raise ValueError("the observation has no points; a posterior needs at least one")
-    pts = jnp.asarray(observation.points, dtype=jnp.float32)
-    surf = jnp.asarray(observation.surface, dtype=jnp.int32)
-    targets = jnp.asarray(observation.sdf, dtype=jnp.float32)
+    data = (jnp.asarray(observation.points, dtype=jnp.float32), jnp.asarray(observation.surface, dtype=jnp.int32),
+            jnp.asarray(observation.sdf, dtype=jnp.float32))
     mean, factor = prior_factor(atlas, prior, sigma)
     mu = jnp.asarray(mean, dtype=jnp.float32)
     w_prior = jnp.asarray(factor, dtype=jnp.float32)
@@ -168,7 +196,8 @@ def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior:
     sdf_fn = atlas.jax_sdf_mm
     zeta2_default = zeta2
 
-    def potential(z, zeta2=None):
+    def potential(z, data, zeta2=None):
+        pts, surf, targets = data
         zeta2 = zeta2_default if zeta2 is None else zeta2
         sdf = sdf_fn(pts, z)  # (K, 4)
         r = jnp.take_along_axis(sdf, surf[:, None], axis=1)[:, 0] - targets
@@ -176,12 +205,12 @@ def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior:
         return 0.5 * jnp.sum(r * r) / (scale * zeta2) + 0.5 * jnp.sum(w * w)
 
     if not infer_noise:
-        return potential
+        return potential, data
 
-    def potential_noise(theta):
+    def potential_noise(theta, data):
         z, u = theta[:-1], theta[-1]
         zeta2_u = ZETA2_MAX * jax.nn.sigmoid(u)
         log_jac = math.log(ZETA2_MAX) + jax.nn.log_sigmoid(u) + jax.nn.log_sigmoid(-u)
-        return potential(z, zeta2_u) + 0.5 * n_noise * jnp.log(zeta2_u) - log_jac
+        return potential(z, data, zeta2_u) + 0.5 * n_noise * jnp.log(zeta2_u) - log_jac
 
-    return potential_noise
+    return potential_noise, data

@@ -1,11 +1,14 @@
 """A Reconstruction given by latent codes of an atlas: one (MAP) or many (posterior samples).
 
 The predictive at a point is the distribution of the atlas SDF over the latent samples (a point
-estimate for a single code); the mesh is the zero level set of the MMSE (sample mean) or MAP code.
+estimate for a single code), optionally plus the observation noise N(0, zeta^2) of each sample
+(the model's posterior predictive); the mesh is the zero level set of the MMSE (sample mean) or
+MAP code.
 """
 
 from __future__ import annotations
 
+import zlib
 from typing import Any
 
 import numpy as np
@@ -18,11 +21,15 @@ class LatentReconstruction(Reconstruction):
 
     z_samples: (S, D) posterior samples, or (D,) a single code (MAP: zero-spread predictive).
     z_mesh: the code whose level sets `mesh` returns (default: the sample mean, i.e. the MMSE).
+    noise_var: None (the predictive is S(x, z) over the samples) or the noise variance in mm^2 of
+        each sample, (S,) or a scalar: the predictive adds N(0, noise_var) to each sample's value,
+        with draws seeded by the query points (the same points give the same numbers).
     """
 
     def __init__(self, atlas: Any, z_samples: np.ndarray, *, z_mesh: np.ndarray | None = None,
                  mesh_resolution: int = 128, covers: tuple[int, ...] = tuple(range(len(SURFACES))),
-                 diagnostics: dict[str, Any] | None = None, artifacts: dict[str, np.ndarray] | None = None):
+                 diagnostics: dict[str, Any] | None = None, artifacts: dict[str, np.ndarray] | None = None,
+                 noise_var: np.ndarray | float | None = None):
         super().__init__(covers, diagnostics, artifacts)
         z = np.asarray(z_samples, dtype=np.float32)
         d = atlas.latent_dim
@@ -33,6 +40,14 @@ class LatentReconstruction(Reconstruction):
         self.z_mesh = (np.asarray(z_mesh, dtype=np.float32).reshape(d) if z_mesh is not None
                        else (z if z.ndim == 1 else z.mean(axis=0)))
         self.mesh_resolution = int(mesh_resolution)
+        self.noise_var = None
+        if noise_var is not None:
+            if self.is_point:
+                raise ValueError("observation noise needs posterior samples, not a single code")
+            var = np.broadcast_to(np.asarray(noise_var, dtype=np.float64), (len(z),)).copy()
+            if not np.all(np.isfinite(var)) or np.any(var < 0):
+                raise ValueError("noise_var must be finite and non-negative (mm^2)")
+            self.noise_var = var
 
     @property
     def is_point(self) -> bool:
@@ -42,7 +57,12 @@ class LatentReconstruction(Reconstruction):
         sdf = self.atlas.sdf_mm_numpy(points, self.z_samples)[..., surface]
         if self.is_point:
             return Predictive.point(sdf.astype(np.float64))
-        return Predictive(samples=sdf.astype(np.float64))
+        sdf = sdf.astype(np.float64)
+        if self.noise_var is not None:
+            pts = np.ascontiguousarray(points, dtype=np.float64)
+            rng = np.random.default_rng([zlib.crc32(pts.tobytes()), surface])
+            sdf = sdf + np.sqrt(self.noise_var)[:, None] * rng.standard_normal(sdf.shape)
+        return Predictive(samples=sdf)
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
         return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution)

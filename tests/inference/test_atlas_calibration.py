@@ -1,7 +1,11 @@
 """With the shipped atlas on a test heart: Laplace, HMC and NUTS are calibrated on the mesh nodes.
 
-Slow (minutes): the paper's settings scaled down (4 chains x (100 + 100), 5 MAPs), K = 200 points on
-all four surfaces of the first test heart, zeta^2 = 1 mm^2, the paper's "mean" likelihood.
+Slow (minutes): the paper's sampler settings scaled down (4 chains x (100 + 100), 5 MAPs), K = 200
+points on all four surfaces of the first test heart, under the full noise model: the ordinary
+Gaussian likelihood ("sum"), zeta^2 ~ U(0, 10) inferred jointly (the paper's noise inference), the
+data prior, and the model's posterior predictive S(x, z) + N(0, zeta^2) ("observation"). With the
+paper's tempered likelihood and the latent-only predictive the same samplers reach ECE 0.15-0.2
+on this atlas (leaderboard/samplers.md): over-confident, the atlas's misfit exceeds the spread.
 Prints ECE and R-hat so that `pytest -s` shows the numbers reported in the README.
 """
 
@@ -12,11 +16,14 @@ from shapeuq.core.types import Context, MethodUnavailable
 
 pytestmark = pytest.mark.slow
 
+MODEL = {"likelihood": "sum", "infer_noise": True, "prior": "data", "predictive": "observation"}
+CHAINS = {"chains": 4, "warmup": 100, "samples": 100}
 SETTINGS = {
     "laplace": {"n_maps": 5, "map_steps": 300, "samples": 400},
-    "hmc-numpyro": {"chains": 4, "warmup": 100, "samples": 100},
-    "nuts-numpyro": {"chains": 4, "warmup": 100, "samples": 100},
-    "nuts-pyro": {"chains": 4, "warmup": 100, "samples": 100},
+    "hmc-numpyro": CHAINS,
+    "nuts-numpyro": CHAINS,
+    "hmc-pyro": CHAINS,
+    "nuts-pyro": CHAINS,
 }
 
 
@@ -47,7 +54,7 @@ def test_calibrated_on_mesh_nodes(heart, name):
 
     atlas, shape, obs = heart
     cls = METHODS.get(name)
-    rec = cls(cls.make_params({**SETTINGS[name], "n_predictive": 200})).fit(obs, Context(seed=0, atlas=atlas))
+    rec = cls(cls.make_params({**MODEL, **SETTINGS[name], "n_predictive": 200})).fit(obs, Context(seed=0, atlas=atlas))
     scores = calibration(shape, obs, rec, points="mesh_nodes", max_points=400, resolution=64)
     draws = rec.artifacts["latent_samples"]
     rhat = float(np.max(az.rhat(az.convert_to_dataset({"z": draws}))["z"].values)) if draws.shape[0] > 1 else 1.0
