@@ -26,18 +26,34 @@ from shapeuq.methods.mcmc_common import HMCParams, NUTSParams, SampledLatentMeth
 CHAIN_METHODS = ("sequential", "vectorized", "parallel")
 
 
+def enable_compilation_cache() -> None:
+    """Keep XLA's compiled samplers on disk (`$SHAPEUQ_CACHE/jax`): a later fit with an observation
+    of the same size, settings and atlas, in any process, skips the compile (seconds per fit)."""
+    import jax
+
+    from shapeuq.datasets.cohort import cache_dir
+
+    if jax.config.jax_compilation_cache_dir is None:
+        jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "jax"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
 def run_numpyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", warmup: int = 100,
                 samples: int = 100, seed: int = 0, step_size: float = 1.0, target_accept: float = 0.8,
                 max_tree_depth: int = 10, trajectory_length: float = np.pi / 2,
                 chain_method: str = "vectorized", inverse_mass_matrix: np.ndarray | None = None,
-                adapt_mass_matrix: bool = True) -> SamplerResult:
-    """Run `len(init)` chains of NumPyro HMC/NUTS on a pure JAX `potential(theta (P,)) -> scalar`.
+                adapt_mass_matrix: bool = True, data: tuple | None = None) -> SamplerResult:
+    """Run `len(init)` chains of NumPyro HMC/NUTS on a pure JAX `potential(theta (P,)) -> scalar`,
+    or on `potential(theta, data)` when `data` is given (then the data are arguments of the compiled
+    sampler, not constants: `jit_model_args`, one compile per data size).
 
     Defaults are the paper's settings (diagonal Welford mass matrix). A given dense
     `inverse_mass_matrix` (P, P) with `adapt_mass_matrix=False` is the warm-started variant.
     """
     import jax
     import jax.numpy as jnp
+    import numpyro
+    import numpyro.distributions as dist
     from numpyro.infer import HMC, MCMC, NUTS
 
     if kernel not in ("hmc", "nuts"):
@@ -45,29 +61,41 @@ def run_numpyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", war
     if chain_method not in CHAIN_METHODS:
         raise ValueError(f"chain_method must be one of {CHAIN_METHODS}, got {chain_method!r}")
     init = np.asarray(init, dtype=np.float32)
-    chains = len(init)
-    common = dict(potential_fn=potential, step_size=step_size, adapt_step_size=True,
-                  adapt_mass_matrix=adapt_mass_matrix, target_accept_prob=target_accept)
+    chains, dim = init.shape
+    if data is None:
+        common: dict = dict(potential_fn=potential)
+        args: tuple = ()
+    else:
+        def model(*data):
+            theta = numpyro.sample("theta", dist.ImproperUniform(dist.constraints.real_vector, (), event_shape=(dim,)))
+            numpyro.factor("posterior", -potential(theta, data))
+
+        common, args = dict(model=model), tuple(data)
+    common.update(step_size=step_size, adapt_step_size=True, adapt_mass_matrix=adapt_mass_matrix,
+                  target_accept_prob=target_accept)
     if inverse_mass_matrix is not None:
         common.update(inverse_mass_matrix=jnp.asarray(inverse_mass_matrix, dtype=jnp.float32),
                       dense_mass=np.ndim(inverse_mass_matrix) == 2)
     k = (NUTS(max_tree_depth=max_tree_depth, **common) if kernel == "nuts"
          else HMC(trajectory_length=trajectory_length, **common))
     mcmc = MCMC(k, num_warmup=warmup, num_samples=samples, num_chains=chains, chain_method=chain_method,
-                progress_bar=False)
+                progress_bar=False, jit_model_args=data is not None)
     fields = ("num_steps", "accept_prob", "diverging", "adapt_state.step_size")
     start = jnp.asarray(init if chains > 1 else init[0])
+    if data is not None:
+        start = {"theta": start}
     key = jax.random.PRNGKey(seed)
     t0 = time.perf_counter()
     warm_steps = 0
     if warmup > 0:
-        mcmc.warmup(key, init_params=start, extra_fields=("num_steps",), collect_warmup=True)
+        mcmc.warmup(key, *args, init_params=start, extra_fields=("num_steps",), collect_warmup=True)
         warm_steps = int(np.sum(np.asarray(mcmc.get_extra_fields()["num_steps"])))
         key = mcmc.post_warmup_state.rng_key
         start = None
     t1 = time.perf_counter()
-    mcmc.run(key, init_params=start, extra_fields=fields)
-    draws = np.asarray(mcmc.get_samples(group_by_chain=True), dtype=np.float32).reshape(chains, samples, -1)
+    mcmc.run(key, *args, init_params=start, extra_fields=fields)
+    got = mcmc.get_samples(group_by_chain=True)
+    draws = np.asarray(got["theta"] if data is not None else got, dtype=np.float32).reshape(chains, samples, -1)
     t2 = time.perf_counter()
     ex = {name: np.asarray(v).reshape(chains, samples) for name, v in mcmc.get_extra_fields(group_by_chain=True).items()}
     num_steps = ex["num_steps"].astype(np.int64)
@@ -119,15 +147,16 @@ class _NumPyroMethod(SampledLatentMethod):
                 else {"trajectory_length": p.trajectory_length}), 0
 
     def sample(self, posterior, init, seed):
-        from shapeuq.methods.deepsdf.posterior import jax_potential
+        from shapeuq.methods.deepsdf.posterior import jax_potential_of_data
 
         p = self.params
-        fn = jax_potential(posterior.atlas, posterior.observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma,
-                           likelihood=p.likelihood, infer_noise=p.infer_noise)
+        enable_compilation_cache()
+        fn, data = jax_potential_of_data(posterior.atlas, posterior.observation, zeta2=p.zeta2, prior=p.prior,
+                                         sigma=p.sigma, likelihood=p.likelihood, infer_noise=p.infer_noise)
         options, evals = self.kernel_options(posterior, init)
         result = run_numpyro(fn, init, kernel=self.kernel, warmup=p.warmup, samples=p.samples, seed=seed,
                              step_size=p.step_size, target_accept=p.target_accept, chain_method=p.chain_method,
-                             **options)
+                             data=data, **options)
         result.grad_evals += evals
         return result
 
@@ -167,13 +196,11 @@ class WarmNUTSNumPyro(_NumPyroMethod):
         from shapeuq.methods.laplace import laplace_components
 
         p = self.params
-        d = posterior.latent_dim
-        z_maps = init[:, :d]
+        theta = torch.as_tensor(init)
         with torch.no_grad():
-            best = int(torch.argmin(posterior.potential(torch.as_tensor(z_maps))))
-        cov = laplace_components(posterior, z_maps[[best]]).covariances[0]
-        if p.infer_noise:
-            cov = np.block([[cov, np.zeros((d, 1))], [np.zeros((1, d)), np.ones((1, 1))]])
-        # the Hessian counts as D gradient evaluations, the MAP potentials as one per chain
+            values = posterior.potential_noise(theta) if p.infer_noise else posterior.potential(theta)
+        best = int(torch.argmin(values))
+        cov = laplace_components(posterior, init[[best]], infer_noise=p.infer_noise).covariances[0]
+        # the Hessian counts as P gradient evaluations, the MAP potentials as one per chain
         return {"max_tree_depth": p.max_tree_depth, "inverse_mass_matrix": cov,
-                "adapt_mass_matrix": False}, d + len(init)
+                "adapt_mass_matrix": False}, init.shape[1] + len(init)
