@@ -8,7 +8,10 @@
 4. The paper's Table I rows: one chain, 50 warm-up, 50/100/500 samples, HMC and NUTS on both
    engines, plus Laplace: mean ESS, runtime, function evaluations.
 
-Everything runs single-threaded (as a harness worker). Results go to leaderboard/perf.md.
+Everything but section 3 runs on one pinned core (as a harness worker): the process restricts its
+affinity to one core before jax and torch start, because XLA sizes its thread pool by the affinity
+mask and ignores the thread-count flags. Section 3 runs in a child process with every core.
+Results go to leaderboard/perf.md.
 
     .venv/bin/python benchmarks/bench_samplers.py [--atlas default] [--quick]
 """
@@ -16,13 +19,18 @@ Everything runs single-threaded (as a harness worker). Results go to leaderboard
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-os.environ["XLA_FLAGS"] = ("--xla_force_host_platform_device_count=4 --xla_cpu_multi_thread_eigen=false "
-                           "intra_op_parallelism_threads=1")
+CHAIN_METHODS_ONLY = "--chain-methods-json" in sys.argv
+if CHAIN_METHODS_ONLY:  # section 3: one XLA host device per chain, every core of this machine
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+elif hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
 import numpy as np  # noqa: E402
 
@@ -69,7 +77,8 @@ def run_method(name: str, atlas, obs, seed: int = 0, **params):
     return {"method": name, "wall_s": wall, "ess_mean": float(ess.mean()), "ess_min": float(ess.min()),
             "grad_evals": int(d["grad_evals"]), "sampling_s": float(d.get("sampling_s", float("nan"))),
             "accept": d.get("accept_rate", float("nan")), "depth": d.get("tree_depth_mean", float("nan")),
-            "step": d.get("step_size", float("nan")), "div": d.get("divergences", 0)}
+            "step": d.get("step_size", float("nan")), "div": d.get("divergences", 0),
+            "num_steps_mean": float(d.get("num_steps_mean", float("nan")))}
 
 
 def gradient_costs(atlas, ks, repeats):
@@ -99,6 +108,22 @@ def gradient_costs(atlas, ks, repeats):
     return rate, rows
 
 
+def chain_methods(atlas, warm: int, draws: int) -> list[dict]:
+    """Section 3 (run in a child with every core): 4 NumPyro chains by each chain_method, K = 200."""
+    obs = lv_observation(atlas, 200)
+    rows = []
+    for cm in ("sequential", "vectorized", "parallel"):
+        r = run_method("nuts-numpyro", atlas, obs, chains=4, warmup=warm, samples=draws // 2, chain_method=cm)
+        rows.append({"chain_method": cm, **r})
+        print(rows[-1], file=sys.stderr)
+    return rows
+
+
+def ms_per_grad(r: dict, chains: int, draws: int) -> float:
+    """Sampling wall time per leapfrog gradient (no warm-up, no compile)."""
+    return 1e3 * r["sampling_s"] / (r["num_steps_mean"] * chains * draws)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--atlas", default="default")
@@ -106,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--prior", default="data", choices=("paper", "data"),
                    help="latent prior of the benchmarked posterior (the paper's sigma makes it nearly flat)")
     p.add_argument("--out", default=str(ROOT / "leaderboard" / "perf.md"))
+    p.add_argument("--chain-methods-json", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
 
     import torch
@@ -123,51 +149,78 @@ def main(argv: list[str] | None = None) -> int:
         print(f"atlas {a.atlas!r} not available ({exc}); using 'tiny'", file=sys.stderr)
         atlas = load_atlas("tiny")
     PRIOR["prior"] = a.prior
+    import tempfile
+
+    import jax
+
+    # a fresh compilation cache: every NumPyro configuration below pays its compile once (cold), as
+    # the first cell of a suite does; later fits of the same size reuse it (see mcmc_numpyro)
+    jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="shapeuq-bench-jax-"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     chains, warm, draws = (2, 50, 50) if a.quick else (2, 100, 300)
-    lines = [f"# Sampler performance ({atlas!r}, one thread, one process)", "",
+    if a.chain_methods_json:
+        print(json.dumps(chain_methods(atlas, warm, draws)))
+        return 0
+    # the child starts now, before this process loads the core: its timings are taken alone
+    child = subprocess.run([sys.executable, __file__, "--chain-methods-json", "--atlas", atlas.name, "--prior", a.prior]
+                           + (["--quick"] if a.quick else []), capture_output=True, text=True, check=True)
+    cm_rows = json.loads(child.stdout.strip().splitlines()[-1])
+    lines = [f"# Sampler performance ({atlas!r}, one pinned core, one process)", "",
              f"Generated by `benchmarks/bench_samplers.py` on {time.strftime('%Y-%m-%d %H:%M')}, host load "
-             f"average {os.getloadavg()[0]:.1f} (timings on a shared machine are noisy). Posterior: eq. (11) with "
-             f"zeta^2 = 1 mm^2, the paper's 'mean' likelihood and the {a.prior!r} prior.", ""]
+             f"average {os.getloadavg()[0]:.1f} before the run's own work, CPU: {cpu_name()}. Posterior: eq. (11) with "
+             f"zeta^2 = 1 mm^2, the paper's 'mean' likelihood and the {a.prior!r} prior, K LV points of the first test heart.", ""]
 
     rate, grads = gradient_costs(atlas, (200, 1000), 5 if a.quick else 20)
+    best = max(rate.values())
     lines += ["## One potential + gradient evaluation", "",
-              f"Best float32 matmul rate in this run: torch {rate['torch'] / 1e9:.1f}, JAX {rate['jax'] / 1e9:.1f}, "
-              f"JAX 1024^2 {rate['jax_1024'] / 1e9:.1f} GFLOP/s. FLOPs = 2 x forward (forward + backward to the inputs).", "",
-              "| K | MFLOP | torch [ms] | JAX [ms] | FLOP bound [ms] | JAX / bound |", "|---|---|---|---|---|---|"]
+              f"Best float32 matmul rate in this run (one core): torch {rate['torch'] / 1e9:.1f}, JAX {rate['jax'] / 1e9:.1f}, "
+              f"JAX 1024^2 {rate['jax_1024'] / 1e9:.1f} GFLOP/s. FLOPs = 2 x forward (forward + backward to the inputs); "
+              f"the FLOP bound is FLOPs / {best / 1e9:.1f} GFLOP/s.", "",
+              "| K | MFLOP | torch [ms] | JAX [ms] | FLOP bound [ms] | torch / bound | JAX / bound |", "|---|---|---|---|---|---|---|"]
+    bound_ms = {}
     for k, fl, tt, tj, tb in grads:
-        lines.append(f"| {k} | {fl / 1e6:.2f} | {tt * 1e3:.3f} | {tj * 1e3:.3f} | {tb * 1e3:.3f} | {tj / tb:.2f} |")
+        bound_ms[k] = tb * 1e3
+        lines.append(f"| {k} | {fl / 1e6:.1f} | {tt * 1e3:.3f} | {tj * 1e3:.3f} | {tb * 1e3:.3f} | {tt / tb:.2f} | {tj / tb:.2f} |")
+    lines += ["", "JAX gradient / FLOP bound at K = 1000: "
+              f"{grads[-1][3] / grads[-1][4]:.2f}x (target: within 1.5x).", ""]
     print("\n".join(lines), file=sys.stderr)
 
-    lines += ["", f"## NUTS on the same posterior ({chains} chains, {warm} warm-up, {draws} samples)", "",
-              "ESS = bulk ESS over latent dimensions (ArviZ); time = fit wall time incl. warm-up, MAPs and JIT compile.", "",
-              "| K | method | ESS mean | ESS min | grad evals | wall [s] | sampling [s] | ESS/s | ESS/s (sampling) "
-              "| ESS/1000 grads | accept | depth | div |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    ratios = {}
+    lines += [f"## NUTS on the same posterior ({chains} chains one after the other, {warm} warm-up, {draws} samples)", "",
+              "ESS = bulk ESS over latent dimensions (ArviZ), summed over chains; wall = fit time incl. warm-up, MAPs and "
+              "JIT compile. Chains run one after another on the pinned core (NumPyro chain_method='sequential'), so "
+              "ESS/s is also the per-chain rate. ms/grad = sampling time per leapfrog gradient.", "",
+              "| K | method | ESS mean | ESS min | grad evals | wall [s] | sampling [s] | ms/grad | ESS/s | ESS/s (sampling) "
+              "| ESS/1000 grads | accept | depth | div |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    summary = []
     for k in (200, 1000):
         obs = lv_observation(atlas, k)
         res = {}
         for name in ("nuts-pyro", "nuts-numpyro", "nuts-numpyro-warm"):
+            extra = {} if name == "nuts-pyro" else {"chain_method": "sequential"}
             r = run_method(name, atlas, obs, chains=chains, warmup=warm if name != "nuts-numpyro-warm" else 50,
-                           samples=draws)
+                           samples=draws, **extra)
+            r["ms_per_grad"] = ms_per_grad(r, chains, draws)
             res[name] = r
             lines.append(f"| {k} | {name} | {r['ess_mean']:.0f} | {r['ess_min']:.0f} | {r['grad_evals']} | "
-                         f"{r['wall_s']:.1f} | {r['sampling_s']:.1f} | {r['ess_mean'] / r['wall_s']:.2f} | "
+                         f"{r['wall_s']:.1f} | {r['sampling_s']:.1f} | {r['ms_per_grad']:.2f} | {r['ess_mean'] / r['wall_s']:.2f} | "
                          f"{r['ess_mean'] / r['sampling_s']:.2f} | {1e3 * r['ess_mean'] / r['grad_evals']:.2f} | "
                          f"{r['accept']:.2f} | {r['depth']:.1f} | {r['div']} |")
             print(lines[-1], file=sys.stderr)
-        ratios[k] = ((res["nuts-numpyro"]["ess_mean"] / res["nuts-numpyro"]["wall_s"])
-                     / (res["nuts-pyro"]["ess_mean"] / res["nuts-pyro"]["wall_s"]))
-    lines += ["", "NumPyro / Pyro NUTS ESS per second (wall, per chain): "
-              + ", ".join(f"K={k}: {v:.1f}x" for k, v in ratios.items()) + " (targets: 2x at K=200, 10x at K=1000).", ""]
+        py, npy = res["nuts-pyro"], res["nuts-numpyro"]
+        summary.append(
+            f"- K = {k}: NumPyro / Pyro NUTS ESS per second per chain {(npy['ess_mean'] / npy['wall_s']) / (py['ess_mean'] / py['wall_s']):.1f}x "
+            f"(wall), {(npy['ess_mean'] / npy['sampling_s']) / (py['ess_mean'] / py['sampling_s']):.1f}x (sampling only); "
+            f"time per gradient {py['ms_per_grad'] / npy['ms_per_grad']:.1f}x. At equal ESS per gradient no engine can beat "
+            f"Pyro by more than Pyro's time per gradient over the FLOP bound: {py['ms_per_grad'] / bound_ms[k]:.1f}x here.")
+    lines += ["", *summary, "- Targets: 2x at K = 200, 10x at K = 1000.", ""]
+
+    lines += ["## NumPyro chain_method (4 chains, K = 200, every core of the machine)", "",
+              "| chain_method | wall [s] | sampling [s] | ESS mean | ESS/s |", "|---|---|---|---|---|"]
+    for r in cm_rows:
+        lines.append(f"| {r['chain_method']} | {r['wall_s']:.1f} | {r['sampling_s']:.1f} | {r['ess_mean']:.0f} | "
+                     f"{r['ess_mean'] / r['wall_s']:.2f} |")
 
     obs = lv_observation(atlas, 200)
-    lines += ["## NumPyro chain_method (4 chains, K = 200)", "", "| chain_method | wall [s] | sampling [s] | ESS mean |",
-              "|---|---|---|---|"]
-    for cm in ("sequential", "vectorized", "parallel"):
-        r = run_method("nuts-numpyro", atlas, obs, chains=4, warmup=warm, samples=draws // 2, chain_method=cm)
-        lines.append(f"| {cm} | {r['wall_s']:.1f} | {r['sampling_s']:.1f} | {r['ess_mean']:.0f} |")
-        print(lines[-1], file=sys.stderr)
-
     lines += ["", "## Table I rows (one chain, 50 warm-up, K = 200 LV points)", "",
               "| method | samples | mean ESS | runtime [s] | function evals |", "|---|---|---|---|---|"]
     for n in ((50,) if a.quick else (50, 100, 500)):
@@ -182,6 +235,16 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
 
 
 if __name__ == "__main__":

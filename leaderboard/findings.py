@@ -80,11 +80,15 @@ def noise(rows) -> Finding:
         return Finding("noise", claim, "not enough cells", f"{len(inferred)} cells with inferred zeta^2")
     s, z = (np.array(c, float) for c in zip(*inferred))
     rho, _ = _trend(s, z)
-    fixed = [r["metrics"]["ece"] for r in ok if "zeta2_mean" not in r["metrics"] and "ece" in r["metrics"]]
-    infer = [r["metrics"]["ece"] for r in ok if "zeta2_mean" in r["metrics"] and "ece" in r["metrics"]]
-    ece_txt = (f"; mean ECE fixed zeta^2 {np.mean(fixed):.3f} vs inferred {np.mean(infer):.3f}"
-               if fixed and infer else "")
-    better = bool(fixed and infer and np.mean(infer) < np.mean(fixed))
+    by_label = defaultdict(lambda: ([], []))  # label -> (ECE of fixed-zeta^2 cells, ECE of inferred ones)
+    for r in ok:
+        if "ece" in r["metrics"]:
+            by_label[r["method_label"]]["zeta2_mean" in r["metrics"]].append(r["metrics"]["ece"])
+    fixed = [e for f, _ in by_label.values() for e in f]
+    infer = {label: float(np.mean(i)) for label, (_, i) in sorted(by_label.items()) if i}
+    ece_txt = ("; mean ECE with zeta^2 fixed " + f"{np.mean(fixed):.3f}, inferred: "
+               + ", ".join(f"{label} {v:.3f}" for label, v in infer.items())) if fixed and infer else ""
+    better = bool(fixed and infer and min(infer.values()) < np.mean(fixed))
     verdict = "agrees" if rho > 0.5 and better else ("partly agrees" if rho > 0.5 or better else "disagrees")
     per = ", ".join(f"sigma_in {v:g}: {z[s == v].mean():.2f}" for v in np.unique(s))
     return Finding("noise", claim, verdict, f"Spearman rho(sigma_in, zeta^2) = {rho:.2f} ({per} mm^2){ece_txt}.")

@@ -4,8 +4,9 @@ The potential is the JAX twin of the torch posterior (`posterior.jax_potential`)
 `chain_method` is NumPyro's: "sequential" (one chain after another), "vectorized" (all chains in one
 vmapped program, batched matrix products) or "parallel" (one XLA host device per chain; needs
 XLA_FLAGS=--xla_force_host_platform_device_count=N before jax is imported, else NumPyro falls back
-to sequential). The benchmark `benchmarks/bench_samplers.py` measures them; "vectorized" is the
-default because it is fastest on one pinned thread.
+to sequential). The benchmark `benchmarks/bench_samplers.py` measures them: "sequential" is the
+default, because vmapped NUTS chains advance in lockstep (every iteration costs the deepest tree of
+any chain): with the default atlas, 4 chains took 124 s vectorized against 74 s sequential.
 
 Gradient evaluations are the leapfrog steps of warm-up and sampling (NumPyro's `num_steps`) plus
 one initial evaluation per chain; the few evaluations of NumPyro's step-size search at the start
@@ -41,7 +42,7 @@ def enable_compilation_cache() -> None:
 def run_numpyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", warmup: int = 100,
                 samples: int = 100, seed: int = 0, step_size: float = 1.0, target_accept: float = 0.8,
                 max_tree_depth: int = 10, trajectory_length: float = np.pi / 2,
-                chain_method: str = "vectorized", inverse_mass_matrix: np.ndarray | None = None,
+                chain_method: str = "sequential", inverse_mass_matrix: np.ndarray | None = None,
                 adapt_mass_matrix: bool = True, data: tuple | None = None) -> SamplerResult:
     """Run `len(init)` chains of NumPyro HMC/NUTS on a pure JAX `potential(theta (P,)) -> scalar`,
     or on `potential(theta, data)` when `data` is given (then the data are arguments of the compiled
@@ -109,14 +110,14 @@ def run_numpyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", war
 class NumPyroHMCParams(HMCParams):
     """HMC settings (see `MCMCParams`) plus NumPyro's chain_method."""
 
-    chain_method: str = "vectorized"
+    chain_method: str = "sequential"
 
 
 @dataclass(frozen=True)
 class NumPyroNUTSParams(NUTSParams):
     """NUTS settings (see `MCMCParams`) plus NumPyro's chain_method."""
 
-    chain_method: str = "vectorized"
+    chain_method: str = "sequential"
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,7 @@ class WarmNUTSParams(NUTSParams):
 
     init: str = "map"
     warmup: int = 50  # NumPyro's windowed step-size adaptation is unreliable below ~50 steps
-    chain_method: str = "vectorized"
+    chain_method: str = "sequential"
 
     def validate(self) -> None:
         super().validate()

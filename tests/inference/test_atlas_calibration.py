@@ -18,11 +18,14 @@ pytestmark = pytest.mark.slow
 
 MODEL = {"likelihood": "sum", "infer_noise": True, "prior": "data", "predictive": "observation"}
 CHAINS = {"chains": 4, "warmup": 100, "samples": 100}
+# HMC's terminal step-size window is 10% of warm-up: with 100 steps one chain in four can end with a
+# step size 10x too small (72 leapfrog steps per draw, R-hat 1.06); 200 warm-up steps avoid it
+HMC = {**CHAINS, "warmup": 200}
 SETTINGS = {
     "laplace": {"n_maps": 5, "map_steps": 300, "samples": 400},
-    "hmc-numpyro": CHAINS,
+    "hmc-numpyro": HMC,
     "nuts-numpyro": CHAINS,
-    "hmc-pyro": CHAINS,
+    "hmc-pyro": HMC,
     "nuts-pyro": CHAINS,
 }
 
