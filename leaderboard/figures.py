@@ -53,8 +53,11 @@ def calibration_curves(rows: list[dict], out: Path, title: str) -> Path | None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.6, 4.2))
     ax.plot([0, 1], [0, 1], "k--", lw=1, label="ideal")
-    for m, a in groups.items():
-        ax.plot(LEVELS, np.nanmean(a, axis=0), marker="o", ms=3, lw=1.3, label=f"{m} (n={len(a)})")
+    reference = {_label(r) for r in rows if r.get("reference")}
+    colours = plt.get_cmap("tab20").colors  # one colour per curve (tab10 repeats after ten)
+    for i, (m, a) in enumerate(groups.items()):
+        ax.plot(LEVELS, np.nanmean(a, axis=0), marker="o", ms=3, lw=1.3, color=colours[i % len(colours)],
+                ls=":" if m in reference else "-", label=f"{m} (n={len(a)})")
     ax.set(xlabel="nominal level q", ylabel="achieved coverage AC(q)", xlim=(0, 1.02), ylim=(0, 1.02),
            title=f"{title}: calibration")
     ax.legend(fontsize=7, loc="upper left")

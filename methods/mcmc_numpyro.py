@@ -27,9 +27,16 @@ from shapeuq.methods.mcmc_common import HMCParams, NUTSParams, SampledLatentMeth
 CHAIN_METHODS = ("sequential", "vectorized", "parallel")
 
 
+COMPILATION_CACHE_BYTES = 2 << 30
+
+
 def enable_compilation_cache() -> None:
     """Keep XLA's compiled samplers on disk (`$SHAPEUQ_CACHE/jax`): a later fit with an observation
-    of the same size, settings and atlas, in any process, skips the compile (seconds per fit)."""
+    of the same size, settings and atlas, in any process, skips the compile (seconds per fit).
+
+    A size limit is set because only then does JAX lock the cache: without it, entries are written
+    in place, and a worker reading one that another worker is still writing crashed (SIGSEGV/SIGABRT).
+    """
     import jax
 
     from shapeuq.datasets.cohort import cache_dir
@@ -37,6 +44,7 @@ def enable_compilation_cache() -> None:
     if jax.config.jax_compilation_cache_dir is None:
         jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "jax"))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_compilation_cache_max_size", COMPILATION_CACHE_BYTES)
 
 
 def run_numpyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", warmup: int = 100,

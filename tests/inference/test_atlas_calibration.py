@@ -1,6 +1,6 @@
 """With the shipped atlas on a test heart: Laplace, HMC and NUTS are calibrated on the mesh nodes.
 
-Slow (minutes): the paper's sampler settings scaled down (4 chains x (100 + 100), 5 MAPs), K = 200
+Slow (minutes): the paper's sampler settings scaled down (4 chains x (100 + 100); HMC 4 x (200 + 300), see HMC below; 5 MAPs), K = 200
 points on all four surfaces of the first test heart, under the full noise model: the ordinary
 Gaussian likelihood ("sum"), zeta^2 ~ U(0, 10) inferred jointly (the paper's noise inference), the
 data prior, and the model's posterior predictive S(x, z) + N(0, zeta^2) ("observation"). With the
@@ -18,9 +18,11 @@ pytestmark = pytest.mark.slow
 
 MODEL = {"likelihood": "sum", "infer_noise": True, "prior": "data", "predictive": "observation"}
 CHAINS = {"chains": 4, "warmup": 100, "samples": 100}
-# HMC's terminal step-size window is 10% of warm-up: with 100 steps one chain in four can end with a
-# step size 10x too small (72 leapfrog steps per draw, R-hat 1.06); 200 warm-up steps avoid it
-HMC = {**CHAINS, "warmup": 200}
+# HMC: with 100 warm-up steps one of the four chains ended with a step size about 10x smaller than the
+# others (72 leapfrog steps per draw on average instead of 6; R-hat 1.06); with 200 it did not. A fixed
+# trajectory of pi/2 moves each draw a quarter period, so HMC also needs more draws than NUTS for the
+# same R-hat (100 per chain gave 1.06-1.07, with healthy step sizes)
+HMC = {**CHAINS, "warmup": 200, "samples": 300}
 SETTINGS = {
     "laplace": {"n_maps": 5, "map_steps": 300, "samples": 400},
     "hmc-numpyro": HMC,

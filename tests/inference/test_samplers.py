@@ -157,3 +157,15 @@ def test_pyro_and_numpyro_agree_in_distribution(linear_atlas, make_obs):
     assert np.abs(z).max() < Z_MAX
     z_var = (va - vb) / np.sqrt(2 * va**2 / ea + 2 * vb**2 / eb)
     assert np.abs(z_var).max() < Z_MAX
+
+
+def test_compilation_cache_is_locked_and_bounded():
+    """The persistent XLA cache is on, with a size limit: the limit is what makes JAX lock the cache
+    (without it two workers could read an entry while it is written, and crash)."""
+    import jax
+
+    from shapeuq.methods.mcmc_numpyro import enable_compilation_cache
+
+    enable_compilation_cache()
+    assert jax.config.jax_compilation_cache_dir
+    assert jax.config.jax_compilation_cache_max_size > 0
