@@ -1,30 +1,31 @@
-"""With the shipped atlas on a test heart: Laplace, HMC and NUTS are calibrated on the mesh nodes.
+"""With the shipped atlas on a test heart, through the harness: Laplace, HMC and NUTS (both engines)
+reach ECE < 0.1 on their mesh nodes and R-hat < 1.05.
 
-Slow (minutes): the paper's sampler settings scaled down (4 chains x (100 + 100); HMC 4 x (200 + 300), see HMC below; 5 MAPs), K = 200
-points on all four surfaces of the first test heart, under the full noise model: the ordinary
-Gaussian likelihood ("sum"), zeta^2 ~ U(0, 10) inferred jointly (the paper's noise inference), the
-data prior, and the model's posterior predictive S(x, z) + N(0, zeta^2) ("observation"). With the
-paper's tempered likelihood and the latent-only predictive the same samplers reach ECE 0.15-0.2
-on this atlas (leaderboard/samplers.md): over-confident, the atlas's misfit exceeds the spread.
-Prints ECE and R-hat so that `pytest -s` shows the numbers reported in the README.
+Slow (about 7 min on 2 cores): a one-heart suite (`test-0`, 200 points on all four surfaces, the
+`samplers` experiment's metrics) run by `shapeuq run`, then read back from the results store. The
+paper's sampler settings scaled down: 4 chains x (100 warm-up + 200 draws) (the paper: 20 x (100 +
+500)), HMC 200 warm-up steps (see HMC below), Laplace 5 MAPs x 400 draws; under the full noise
+model: the ordinary Gaussian likelihood ("sum"), zeta^2 ~ U(0, 10) inferred jointly (the paper's
+noise inference), the data prior, and the model's posterior predictive S(x, z) + N(0, zeta^2)
+("observation"). With the paper's tempered likelihood and the latent-only predictive the same
+samplers reach ECE 0.18-0.20 on this atlas (leaderboard/samplers.md): over-confident.
 """
 
-import numpy as np
 import pytest
 
-from shapeuq.core.types import Context, MethodUnavailable
+from shapeuq.core.types import MethodUnavailable
+from shapeuq.runners.cli import main
+from shapeuq.runners.store import Store
 
 pytestmark = pytest.mark.slow
 
-MODEL = {"likelihood": "sum", "infer_noise": True, "prior": "data", "predictive": "observation"}
-CHAINS = {"chains": 4, "warmup": 100, "samples": 100}
-# HMC: with 100 warm-up steps one of the four chains ended with a step size about 10x smaller than the
-# others (72 leapfrog steps per draw on average instead of 6; R-hat 1.06); with 200 it did not. A fixed
-# trajectory of pi/2 moves each draw a quarter period, so HMC also needs more draws than NUTS for the
-# same R-hat (100 per chain gave 1.06-1.07, with healthy step sizes)
-HMC = {**CHAINS, "warmup": 200, "samples": 300}
+MODEL = 'prior = "data", likelihood = "sum", infer_noise = true, predictive = "observation", n_predictive = 200'
+CHAINS = "chains = 4, warmup = 100, samples = 200"
+# HMC: with 100 warm-up steps one of four chains ended with a step size about 10x smaller than the
+# others (72 leapfrog steps per draw on average instead of 6; R-hat 1.06); with 200 it did not
+HMC = "chains = 4, warmup = 200, samples = 200"
 SETTINGS = {
-    "laplace": {"n_maps": 5, "map_steps": 300, "samples": 400},
+    "laplace": "n_maps = 5, map_steps = 300, samples = 400",
     "hmc-numpyro": HMC,
     "nuts-numpyro": CHAINS,
     "hmc-pyro": HMC,
@@ -33,37 +34,49 @@ SETTINGS = {
 
 
 @pytest.fixture(scope="module")
-def heart():
-    from shapeuq.datasets.cohort import get_shape, shape_ids
-    from shapeuq.datasets.scenarios import surface_points
+def calibration_rows(tmp_path_factory):
     from shapeuq.methods.deepsdf.atlas import load_atlas
 
     try:
-        atlas = load_atlas("default")
+        load_atlas("default")
     except MethodUnavailable as exc:  # the tiny atlas cannot mesh a heart closed: no mesh nodes to score
         pytest.skip(f"needs the trained default atlas: {exc}")
-    shape = get_shape(shape_ids("test")[0])
-    obs = surface_points(shape, np.random.default_rng(0), n=200)
-    return atlas, shape, obs
+    root = tmp_path_factory.mktemp("atlas-calibration")
+    methods = "".join(f'\n[[experiments.samplers.methods]]\nmethod = "{m}"\nparams = {{ {s}, {MODEL} }}\n'
+                      for m, s in SETTINGS.items())
+    suite = root / "calibration.toml"
+    suite.write_text(f'''name = "atlas-calibration"
+description = "the samplers under the noise model on one test heart"
+seed = 0
+atlas = "default"
+
+[defaults]
+timeout_s = 1200
+dataset = "synthetic"
+repetitions = 1
+shapes = ["test-0"]
+
+[experiments.samplers]
+{methods}
+[[experiments.samplers.scenarios]]
+scenario = "surface_points"
+params = {{ n = 200 }}
+''')
+    assert main(["run", str(suite), "--jobs", "2", "--quiet", "--results", str(root / "results")]) == 0
+    with Store(root / "results") as store:
+        rows = {r["method"]: r for r in store.rows(suite="atlas-calibration")}
+    for r in rows.values():
+        m = r["metrics"]
+        print(f"\n{r['method']}: ECE {m.get('ece', float('nan')):.3f}, R-hat max {m.get('rhat_max', float('nan')):.3f}, "
+              f"mean std {m.get('mean_std_mm', float('nan')):.2f} mm, grad evals {m.get('grad_evals')}, "
+              f"runtime {r['runtime_s']:.0f} s")
+    return rows
 
 
 @pytest.mark.parametrize("name", list(SETTINGS))
-def test_calibrated_on_mesh_nodes(heart, name):
-    import arviz as az
-
-    import shapeuq.methods.laplace  # noqa: F401
-    import shapeuq.methods.mcmc_numpyro  # noqa: F401
-    import shapeuq.methods.mcmc_pyro  # noqa: F401
-    from shapeuq.core.registry import METHODS
-    from shapeuq.metrics.calibration import calibration
-
-    atlas, shape, obs = heart
-    cls = METHODS.get(name)
-    rec = cls(cls.make_params({**MODEL, **SETTINGS[name], "n_predictive": 200})).fit(obs, Context(seed=0, atlas=atlas))
-    scores = calibration(shape, obs, rec, points="mesh_nodes", max_points=400, resolution=64)
-    draws = rec.artifacts["latent_samples"]
-    rhat = float(np.max(az.rhat(az.convert_to_dataset({"z": draws}))["z"].values)) if draws.shape[0] > 1 else 1.0
-    print(f"\n{name} ({atlas.name}): ECE {scores['ece']:.3f}, R-hat max {rhat:.3f}, "
-          f"mean std {scores['mean_std_mm']:.2f} mm, diagnostics {rec.diagnostics}")
-    assert scores["ece"] < 0.1
-    assert rhat < 1.05
+def test_calibrated_on_mesh_nodes(calibration_rows, name):
+    row = calibration_rows[name]
+    assert row["status"] == "ok", row["error"]
+    assert row["metrics"]["ece"] < 0.1
+    if name != "laplace":  # Laplace draws are independent: no chains, no R-hat
+        assert row["metrics"]["rhat_max"] < 1.05
