@@ -148,8 +148,7 @@ class Laplace(Method):
         import torch
 
         from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
-        from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
-        from shapeuq.methods.mcmc_common import predictive_noise, split_noise, thin_pooled
+        from shapeuq.methods.mcmc_common import draws_reconstruction, split_noise
 
         self.check(observation, context)
         p = self.params
@@ -176,14 +175,9 @@ class Laplace(Method):
             "weights_ess": float(1.0 / np.sum(w * w)),
             "map_potential_min": float(comps.values.min()), "map_potential_max": float(comps.values.max()),
         }
-        artifacts = {"latent_samples": draws, "map_latents": comps.means[:, :atlas.latent_dim].astype(np.float32),
+        artifacts = {"map_latents": comps.means[:, :atlas.latent_dim].astype(np.float32),
                      "map_potentials": comps.values, "mixture_weights": w}
         if zeta2 is not None:
-            artifacts["zeta2_samples"] = zeta2
             artifacts["map_zeta2"] = zeta2_from_unconstrained(comps.means[:, -1])
-            diagnostics["zeta2_mean"] = float(zeta2.mean())
-            diagnostics["zeta2_std"] = float(zeta2.std(ddof=1)) if zeta2.size > 1 else 0.0
-        noise = predictive_noise(p, None if zeta2 is None else thin_pooled(zeta2[..., None], p.n_predictive)[:, 0])
-        return LatentReconstruction(atlas, thin_pooled(draws, p.n_predictive),
-                                    z_mesh=comps.means[best, :atlas.latent_dim],
-                                    diagnostics=diagnostics, artifacts=artifacts, noise_var=noise)
+        return draws_reconstruction(atlas, draws, zeta2, p, diagnostics, artifacts,
+                                    z_mesh=comps.means[best, :atlas.latent_dim])

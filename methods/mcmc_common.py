@@ -202,18 +202,30 @@ class SampledLatentMethod(Method):
 def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerResult, params: MCMCParams,
                           init_evals: int = 0, init_s: float = 0.0):
     """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts."""
-    from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
-
     latents, zeta2 = split_noise(result.samples, params.infer_noise)
     diagnostics = result.diagnostics()
     diagnostics["grad_evals"] += int(init_evals)
     diagnostics["warmup_s"] += init_s
-    artifacts = {"latent_samples": latents}
+    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, {})
+
+
+def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | None, params: Any,
+                         diagnostics: dict[str, Any], artifacts: dict[str, np.ndarray],
+                         z_mesh: np.ndarray | None = None):
+    """A LatentReconstruction from posterior draws (C, N, D) and their zeta^2 (C, N) or None.
+
+    Shared by the samplers and Laplace: stores the draws (and zeta^2 with its mean and std), thins
+    both to `params.n_predictive` for the predictive (adding the noise if `params.predictive` asks),
+    and meshes `z_mesh` (default: the MMSE, the mean of the draws).
+    """
+    from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
+
+    artifacts = {"latent_samples": latents, **artifacts}
     if zeta2 is not None:
         artifacts["zeta2_samples"] = zeta2
         diagnostics["zeta2_mean"] = float(zeta2.mean())
         diagnostics["zeta2_std"] = float(zeta2.std(ddof=1)) if zeta2.size > 1 else 0.0
     noise = predictive_noise(params, None if zeta2 is None else thin_pooled(zeta2[..., None], params.n_predictive)[:, 0])
-    return LatentReconstruction(atlas, thin_pooled(latents, params.n_predictive),
-                                z_mesh=latents.reshape(-1, latents.shape[-1]).mean(0),
+    mesh = latents.reshape(-1, latents.shape[-1]).mean(0) if z_mesh is None else z_mesh
+    return LatentReconstruction(atlas, thin_pooled(latents, params.n_predictive), z_mesh=mesh,
                                 diagnostics=diagnostics, artifacts=artifacts, noise_var=noise)
