@@ -29,6 +29,7 @@ benchmarks: $(STAMP)
 	$(PY) benchmarks/bench_atlas.py --atlas default
 	$(PY) benchmarks/bench_baselines.py
 	$(PY) benchmarks/bench_samplers.py
+	$(PY) benchmarks/bench_compile.py --atlas default
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
