@@ -35,7 +35,8 @@ def enable_compilation_cache() -> None:
     of the same size, settings and atlas, in any process, skips the compile (seconds per fit).
 
     A size limit is set because only then does JAX lock the cache: without it, entries are written
-    in place, and a worker reading one that another worker is still writing crashed (SIGSEGV/SIGABRT).
+    in place without a lock, and two workers died (SIGSEGV/SIGABRT) in a `make bench` run, most
+    likely reading an entry the other was still writing.
     """
     import jax
 
