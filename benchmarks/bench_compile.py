@@ -26,16 +26,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def fit_time(atlas_name: str, k: int, seed: int, cache: str) -> float:
-    import jax
-
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_compilation_cache_max_size", 2 << 30)
-    import shapeuq.methods.mcmc_numpyro  # noqa: F401  (registers the method)
     from bench_samplers import lv_observation
     from shapeuq.core.registry import METHODS
     from shapeuq.core.types import Context
     from shapeuq.methods.deepsdf.atlas import load_atlas
+    from shapeuq.methods.mcmc_numpyro import enable_compilation_cache  # also registers the method
+
+    enable_compilation_cache(cache)
 
     atlas = load_atlas(atlas_name)
     cls = METHODS.get("nuts-numpyro")

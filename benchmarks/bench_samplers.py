@@ -151,13 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     PRIOR["prior"] = a.prior
     import tempfile
 
-    import jax
+    from shapeuq.methods.mcmc_numpyro import enable_compilation_cache
 
     # a fresh compilation cache: every NumPyro configuration below pays its compile once (cold), as
     # the first cell of a suite does; later fits of the same size reuse it (see mcmc_numpyro)
-    jax.config.update("jax_compilation_cache_dir", tempfile.mkdtemp(prefix="shapeuq-bench-jax-"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_compilation_cache_max_size", 2 << 30)
+    enable_compilation_cache(tempfile.mkdtemp(prefix="shapeuq-bench-jax-"))
     chains, warm, draws = (2, 50, 50) if a.quick else (2, 100, 300)
     if a.chain_methods_json:
         print(json.dumps(chain_methods(atlas, warm, draws)))

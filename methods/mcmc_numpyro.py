@@ -30,9 +30,10 @@ CHAIN_METHODS = ("sequential", "vectorized", "parallel")
 COMPILATION_CACHE_BYTES = 2 << 30
 
 
-def enable_compilation_cache() -> None:
-    """Keep XLA's compiled samplers on disk (`$SHAPEUQ_CACHE/jax`): a later fit with an observation
-    of the same size, settings and atlas, in any process, skips the compile (seconds per fit).
+def enable_compilation_cache(path: str | None = None) -> None:
+    """Keep XLA's compiled samplers on disk (`$SHAPEUQ_CACHE/jax`, or `path`, which also replaces a
+    cache set before): a later fit with an observation of the same size, settings and atlas, in
+    any process, skips the compile (seconds per fit).
 
     A size limit is set because only then does JAX lock the cache: without it, entries are written
     in place without a lock, and two workers died (SIGSEGV/SIGABRT) in a `make bench` run, most
@@ -42,8 +43,8 @@ def enable_compilation_cache() -> None:
 
     from shapeuq.datasets.cohort import cache_dir
 
-    if jax.config.jax_compilation_cache_dir is None:
-        jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "jax"))
+    if path is not None or jax.config.jax_compilation_cache_dir is None:
+        jax.config.update("jax_compilation_cache_dir", str(path or cache_dir() / "jax"))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
         jax.config.update("jax_compilation_cache_max_size", COMPILATION_CACHE_BYTES)
 

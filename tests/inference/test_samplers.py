@@ -159,9 +159,10 @@ def test_pyro_and_numpyro_agree_in_distribution(linear_atlas, make_obs):
     assert np.abs(z_var).max() < Z_MAX
 
 
-def test_compilation_cache_is_locked_and_bounded():
+def test_compilation_cache_is_locked_and_bounded(tmp_path):
     """The persistent XLA cache is on, with a size limit: the limit is what makes JAX lock the cache
-    (without it two workers could read an entry while it is written, and crash)."""
+    (without it two workers could read an entry while it is written, and crash). A given path (the
+    benchmarks' fresh cache) replaces the default; a later plain call (a fit) keeps it."""
     import jax
 
     from shapeuq.methods.mcmc_numpyro import enable_compilation_cache
@@ -169,3 +170,6 @@ def test_compilation_cache_is_locked_and_bounded():
     enable_compilation_cache()
     assert jax.config.jax_compilation_cache_dir
     assert jax.config.jax_compilation_cache_max_size > 0
+    enable_compilation_cache(str(tmp_path))
+    enable_compilation_cache()
+    assert jax.config.jax_compilation_cache_dir == str(tmp_path)
