@@ -186,6 +186,8 @@ def training_samples(shape_id: str, seed: int = 0, n_near: int = NEAR_POINTS, n_
 class SyntheticDataset:
     """The synthetic cohort as a registered dataset: `ids(split)` and `load(shape_id)`."""
 
+    version = COHORT_VERSION  # part of every cell key: a new generator recomputes the cells
+
     def __init__(self, seed: int = 0):
         self.seed = seed
 

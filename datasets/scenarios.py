@@ -10,6 +10,9 @@ angle ~ |N(0, normal_noise_deg^2)| about a random tangent axis; "estimated" = op
 of each surface's observed points (k nearest neighbours), made consistent by tangent-plane
 propagation and turned outward by the divergence-theorem sign (sum of (p - c) . n > 0).
 `Observation.normal_error_deg` is the mean angle between the given and the true normals.
+
+`@constraints(...)` declares each parameter's allowed values (`choices`, `min`, `max`) on the
+function, so that a suite is checked when it loads, before any shape is built.
 """
 
 from __future__ import annotations
@@ -21,6 +24,18 @@ from shapeuq.core.types import NORMALS_SOURCES, SURFACES, Observation, surface_i
 from shapeuq.datasets.shape import Shape
 
 NORMAL_NEIGHBOURS = 12
+
+
+def constraints(**spec: dict):
+    """Attach allowed values to a scenario's parameters: name = {"choices": (...)} (for a list
+    value: each element) or {"min": x, "max": y}; the suite loader reads `fn.constraints`."""
+    def deco(fn):
+        fn.constraints = spec
+        return fn
+    return deco
+
+
+_NOISE = {"sigma": {"min": 0.0}, "normals": {"choices": NORMALS_SOURCES}, "normal_noise_deg": {"min": 0.0}}
 
 
 def allocate(n: int, weights: np.ndarray) -> np.ndarray:
@@ -108,6 +123,7 @@ def _sample(shape: Shape, rng: np.random.Generator, counts: dict[int, int]) -> t
 
 
 @scenario("surface_points")
+@constraints(n={"min": 1}, surfaces={"choices": (*range(len(SURFACES)), *SURFACES)}, **_NOISE)
 def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surfaces: list = [0, 1, 2, 3],  # noqa: B006
                    sigma: float = 0.0, normals: str = "none", normal_noise_deg: float = 0.0) -> Observation:
     """n area-uniform points on the chosen surfaces, split over them in proportion to their area."""
@@ -123,6 +139,7 @@ def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surface
 
 
 @scenario("lv_only")
+@constraints(n={"min": 1}, **_NOISE)
 def lv_only(shape: Shape, rng: np.random.Generator, n: int = 200, sigma: float = 0.0, normals: str = "none",
             normal_noise_deg: float = 0.0) -> Observation:
     """n points on the LV endo- and epicardium only (area-proportional), for cross-chamber inference."""
@@ -140,6 +157,7 @@ def sparsity_cutoff(shape: Shape, level: int) -> float:
 
 
 @scenario("sparsity")
+@constraints(level={"min": 1, "max": 5}, **_NOISE)
 def sparsity(shape: Shape, rng: np.random.Generator, level: int = 1, sigma: float = 0.0, normals: str = "none",
              normal_noise_deg: float = 0.0) -> Observation:
     """The paper's partial-data scenario: 20 * level points on the LV endo- and epicardium

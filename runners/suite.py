@@ -10,7 +10,11 @@ allowed values)::
     [[experiments.<experiment>.scenarios]]# scenario, label, params = {...}, sweep = {...}
 
 A cell is (experiment, method + params, shape, scenario + params, repetition); its key is a
-sha256 over the canonical JSON of its definition and the method's code version.
+sha256 over the canonical JSON of its definition: all of that, the seed, the method's code
+version, the dataset's version, the metric functions with their options (defaults filled in),
+and the atlas name with the sha256 of its checkpoint file, so that changing any of them
+recomputes the cell instead of reusing an old row. Scenario parameters are checked against
+the function's signature and its declared `constraints` (see datasets/scenarios.py).
 """
 
 from __future__ import annotations
@@ -92,15 +96,20 @@ class Cell:
     modules: tuple[str, ...]
     reference: bool = False
     unavailable: str | None = None
+    atlas_sha256: str = ""
+    dataset_version: str = "unversioned"
     key: str = field(default="", compare=False)
 
     def definition(self) -> dict[str, Any]:
-        """The fields that define the cell (and so its key)."""
+        """Everything that produced the cell's row (and so its key); stored readable beside it."""
         return {
             "experiment": self.experiment, "method": self.method, "params": self.params,
-            "method_version": self.method_version, "dataset": self.dataset, "shape": self.shape,
+            "method_version": self.method_version, "dataset": self.dataset,
+            "dataset_version": self.dataset_version, "shape": self.shape,
             "scenario": self.scenario, "scenario_params": self.scenario_params,
             "repetition": self.repetition, "seed": self.seed, "atlas": self.atlas,
+            "atlas_sha256": self.atlas_sha256,
+            "metrics": {name: self.metric_options.get(name, {}) for name in self.metrics},
         }
 
     def with_key(self) -> Cell:
@@ -240,7 +249,73 @@ def _scenario_params(fn: Any, values: dict, check: _Checker, where: str) -> dict
             elif isinstance(default, (tuple, list)) and not isinstance(val, (tuple, list)):
                 raise check.fail(f"{where}.{name}", f"must be a list, got {val!r}")
         out[name] = val
+    for name, rule in getattr(fn, "constraints", {}).items():
+        if name in values and out.get(name) is not None:
+            _check_constraint(out[name], rule, check, f"{where}.{name}")
     return json.loads(canonical_json(out))
+
+
+def _check_constraint(val: Any, rule: dict, check: _Checker, where: str) -> None:
+    """Refuse a scenario parameter outside its declared `choices` or `min`/`max` bounds."""
+    if "choices" in rule:
+        allowed = tuple(rule["choices"])
+        items = val if isinstance(val, (list, tuple)) else [val]
+        bad = [v for v in items if isinstance(v, bool) or v not in allowed]
+        if bad:
+            raise check.fail(where, f"{bad[0]!r} is not allowed; allowed: {', '.join(map(str, allowed))}")
+    lo, hi = rule.get("min"), rule.get("max")
+    if lo is None and hi is None:
+        return
+    if isinstance(val, bool) or not isinstance(val, (int, float)):
+        raise check.fail(where, f"must be a number, got {val!r}")
+    if (lo is not None and val < lo) or (hi is not None and val > hi):
+        bounds = " and ".join(s for s in (f">= {lo}" if lo is not None else "",
+                                          f"<= {hi}" if hi is not None else "") if s)
+        raise check.fail(where, f"must be {bounds}, got {val!r}")
+
+
+_DIGESTS: dict[tuple, str] = {}
+
+
+def atlas_digest(atlas: str, check: _Checker) -> str:
+    """sha256 of the checkpoint file that `atlas` names (a shipped name or a path); cached per
+    (file, inode, size, mtime, ctime). A shipped name whose file is missing gives "missing" (its cells then say
+    how to train it); anything else that is no checkpoint is refused."""
+    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR, NAMED, resolve
+
+    path = resolve(atlas)
+    if not path.is_file():
+        if atlas in NAMED:
+            return "missing"
+        raise check.fail("atlas", f"unknown atlas {atlas!r}: no checkpoint file at {path}; allowed: "
+                                  f"{', '.join(NAMED)} (shipped in {CHECKPOINT_DIR}) or the path of a "
+                                  ".safetensors file written by `shapeuq train-atlas`")
+    stat = path.stat()
+    ident = (str(path.resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
+    if ident not in _DIGESTS:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        _DIGESTS[ident] = h.hexdigest()
+    return _DIGESTS[ident]
+
+
+def _metric_options(names: tuple[str, ...], given: dict, check: _Checker, where: str) -> dict[str, dict]:
+    """Each metric function's keyword options: its signature's defaults overridden by the experiment's."""
+    out = {}
+    for name in names:
+        fn = core.METRIC_FUNCTIONS.get(name)
+        params = list(inspect.signature(fn).parameters.values())[3:]  # (shape, observation, reconstruction)
+        opts = {p.name: p.default for p in params if p.default is not inspect.Parameter.empty
+                and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+        opts.update(given.get(name, {}))
+        try:
+            canonical_json(opts)
+        except TypeError as exc:
+            raise check.fail(where, f"metric function {name!r}: {exc}") from None
+        out[name] = opts
+    return out
 
 
 def _variants(entry: dict, kind: str, check: _Checker, where: str) -> list[tuple[str, dict]]:
@@ -302,6 +377,7 @@ def load_suite(name_or_path: str) -> Suite:
         raise check.fail("description", "must be a string")
     seed = check.integer(data.get("seed", 0), "seed", 0)
     atlas = check.string(data.get("atlas", "default"), "atlas")
+    atlas_sha256 = atlas_digest(atlas, check)
     defaults = check.keys(data.get("defaults", {}), DEFAULT_KEYS, "[defaults]")
     experiments = data.get("experiments", {})
     if not isinstance(experiments, dict):
@@ -317,7 +393,7 @@ def load_suite(name_or_path: str) -> Suite:
             metric_names = experiment.metric_names()
         except (KeyError, ValueError) as exc:
             raise check.fail(where, str(exc)) from None
-        options = dict(experiment.metric_options)
+        options = _metric_options(metric_names, experiment.metric_options, check, where)
         merged = {**defaults, **{k: v for k, v in table.items() if k in DEFAULT_KEYS}}
         for key in ("dataset", "shapes"):
             if key not in merged:
@@ -326,6 +402,7 @@ def load_suite(name_or_path: str) -> Suite:
         reps = check.integer(merged.get("repetitions", 1), f"{where}.repetitions", 1)
         ds_name = check.name(merged["dataset"], core.DATASETS, f"{where}.dataset")
         dataset = core.DATASETS.get(ds_name)
+        ds_version = str(getattr(dataset, "version", "unversioned"))
         shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
 
         methods: list[tuple[str, str, Any, float]] = []
@@ -378,7 +455,8 @@ def load_suite(name_or_path: str) -> Suite:
                             scenario_params=sparams, repetition=rep, seed=seed, atlas=atlas,
                             timeout_s=m_timeout, metrics=tuple(metric_names),
                             metric_options=options, modules=modules, reference=bool(cls.reference),
-                            unavailable=unavailable,
+                            unavailable=unavailable, atlas_sha256=atlas_sha256,
+                            dataset_version=ds_version,
                         ).with_key())
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):

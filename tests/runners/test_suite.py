@@ -152,3 +152,98 @@ def test_reconstruction_runs_every_builtin_metric_but_no_plugin_metric(discovere
     assert "toy-error" not in names and "toy-error" in METRIC_FUNCTIONS
     assert set(names) == {n for n in METRIC_FUNCTIONS.names()
                           if METRIC_FUNCTIONS.get(n).__module__.startswith("shapeuq.metrics")}
+
+
+# --- the key covers everything that produced a row ------------------------------------------------
+def _keys(path):
+    return [c.key for c in load_suite(str(path)).cells]
+
+
+def test_key_covers_metric_names_and_options(discovered, tmp_path, monkeypatch):
+    from shapeuq.core.registry import EXPERIMENTS
+
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    base = _keys(path)
+    assert _keys(path) == base  # unchanged: reused
+    cell = load_suite(str(path)).cells[0]
+    assert cell.definition()["metrics"] == {"toy-error": {"scale": 2.0}, "toy-uncovered": {}}
+    exp = EXPERIMENTS.get("toy")
+    monkeypatch.setitem(exp.metric_options, "toy-error", {"scale": 3.0})
+    option = _keys(path)
+    assert not set(option) & set(base)
+    monkeypatch.setitem(exp.metric_options, "toy-error", {"scale": 2.0})
+    assert _keys(path) == base
+    # a default of the metric function counts like an option the experiment sets
+    monkeypatch.setitem(exp.metric_options, "toy-error", {"scale": 1.0})
+    explicit = _keys(path)
+    monkeypatch.delitem(exp.metric_options, "toy-error")  # toy_error's own default: scale = 1.0
+    assert _keys(path) == explicit != base
+    monkeypatch.setitem(EXPERIMENTS._items, "toy", dataclasses.replace(exp, metrics=("toy-error",),
+                                                                        metric_options={"toy-error": {"scale": 2.0}}))
+    assert not set(_keys(path)) & set(base)
+
+
+def test_key_covers_atlas_content_and_dataset_version(discovered, tmp_path, monkeypatch):
+    import shutil
+
+    from shapeuq.core.registry import DATASETS
+    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
+
+    atlas = tmp_path / "mine.safetensors"
+    shutil.copy(CHECKPOINT_DIR / "tiny.safetensors", atlas)
+    path = toy_suite(tmp_path, ['method = "toy-mean"'], extra=f'atlas = "{atlas}"')
+    base = _keys(path)
+    assert _keys(path) == base
+    cell = load_suite(str(path)).cells[0]
+    assert cell.atlas == str(atlas) and len(cell.atlas_sha256) == 64
+    shutil.copy(CHECKPOINT_DIR / "default.safetensors", atlas)  # another atlas at the same path
+    replaced = _keys(path)
+    assert not set(replaced) & set(base)
+    assert load_suite(str(path)).cells[0].atlas_sha256 != cell.atlas_sha256
+    assert cell.dataset_version == "unversioned"  # the toy dataset has no `version`
+    monkeypatch.setattr(DATASETS.get("toy"), "version", "2", raising=False)
+    assert not set(_keys(path)) & set(replaced)
+    assert load_suite(str(path)).cells[0].dataset_version == "2"
+
+
+def test_shipped_dataset_has_a_version_in_the_key(discovered):
+    from shapeuq.datasets.cohort import COHORT_VERSION
+
+    cell = load_suite("smoke").cells[0]
+    assert cell.definition()["dataset_version"] == COHORT_VERSION
+    assert len(cell.definition()["atlas_sha256"]) == 64
+
+
+def test_unknown_atlas_is_refused_at_load(discovered, tmp_path):
+    path = toy_suite(tmp_path, ['method = "toy-mean"'], extra='atlas = "defualt"')
+    with pytest.raises(SuiteError) as err:
+        load_suite(str(path))
+    msg = str(err.value)
+    assert str(path) in msg and "atlas: unknown atlas 'defualt'" in msg and "allowed: tiny, default, paper" in msg
+
+
+@pytest.mark.parametrize("scenario,params,message", [
+    ("surface_points", 'normals = "orcale"', "params.normals: 'orcale' is not allowed; allowed: none, oracle, estimated"),
+    ("surface_points", "n = -3", "params.n: must be >= 1, got -3"),
+    ("surface_points", "sigma = -0.5", "params.sigma: must be >= 0.0, got -0.5"),
+    ("surface_points", 'surfaces = ["lv_endo", 7]', "params.surfaces: 7 is not allowed; allowed: 0, 1, 2, 3, lv_endo"),
+    ("lv_only", "normal_noise_deg = -1", "params.normal_noise_deg: must be >= 0.0"),
+    ("sparsity", "level = 6", "params.level: must be >= 1 and <= 5, got 6"),
+])
+def test_scenario_values_are_refused_at_load(discovered, tmp_path, scenario, params, message):
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    path.write_text(path.read_text().replace('scenario = "toy-points"', f'scenario = "{scenario}"\nparams = {{ {params} }}'))
+    with pytest.raises(SuiteError) as err:
+        load_suite(str(path))
+    assert message in str(err.value) and str(path) in str(err.value) and "scenarios[0]" in str(err.value)
+
+
+def test_scenario_sweep_values_are_checked_and_valid_ones_pass(discovered, tmp_path):
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    text = path.read_text()
+    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "surface_points"\nsweep = { sigma = [0.5, -1.0] }'))
+    with pytest.raises(SuiteError, match=r"sigma: must be >= 0.0, got -1.0"):
+        load_suite(str(path))
+    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "surface_points"\n'
+                                 'params = { n = 50, sigma = 1.0, normals = "oracle", surfaces = ["lv_endo", 1] }'))
+    assert load_suite(str(path)).cells[0].scenario_params["normals"] == "oracle"
