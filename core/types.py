@@ -196,7 +196,11 @@ class Reconstruction(abc.ABC):
         """Distribution of the signed distance (mm) of `surface` at `points` (K, 3) in mm."""
         s = self._check(surface)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        return self._predictive(pts, s)
+        pred = self._predictive(pts, s)
+        if len(pred) != len(pts):  # metrics would broadcast or misalign it silently
+            raise ValueError(f"{type(self).__name__}._predictive returned {len(pred)} values for {len(pts)} "
+                             f"points of surface {SURFACES[s]!r}; it must return one per query point")
+        return pred
 
     def mesh(self, surface: int | str, resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(vertices (V, 3) mm, faces (F, 3)) of the method's mean/MAP surface."""

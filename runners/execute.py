@@ -1,13 +1,15 @@
 """Execution: run a plan of cells on local worker processes or a Dask cluster; write the store.
 
-Both executors run each cell in a `WorkerProcess` (one thread, hard timeout by killing it,
-a dead worker is recorded and replaced), so they give identical rows. Only this process
+Both executors run each cell in a `WorkerProcess` (one thread, hard timeout by killing it; a
+worker that dies is replaced and its cell retried once; a worker whose memory mappings near the
+kernel's limit is replaced between cells), so they give identical rows. Only this process
 writes the store, one transaction per finished cell; Ctrl-C kills the workers and leaves
 every finished cell in the store.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import subprocess
 import sys
@@ -22,8 +24,9 @@ from shapeuq.core import registry as core
 from shapeuq.runners.cell import base_result, now
 from shapeuq.runners.store import STATUSES, Store
 from shapeuq.runners.suite import Cell
-from shapeuq.runners.worker import WorkerProcess, cpu_slots
+from shapeuq.runners.worker import WorkerProcess, cpu_slots, recycle_limit
 
+log = logging.getLogger(__name__)
 OnResult = Callable[[Cell, dict[str, Any]], None]
 
 
@@ -39,9 +42,51 @@ def timeout_result(cell: Cell) -> dict[str, Any]:
                                         "the worker was killed (raise timeout_s in the suite to allow more)")
 
 
-def run_local(cells: list[Cell], on_result: OnResult, jobs: int) -> None:
-    """Run cells on `jobs` persistent worker processes; call on_result(cell, result) for each."""
+def retried(result: dict[str, Any], first_death: str) -> dict[str, Any]:
+    """Mark the result of a cell's second attempt, after its first worker died (`first_death`).
+
+    The note goes into the diagnostics of every retried row (ok or not) and is appended to the
+    reason of a row that is not ok, so a cell that died twice is failed with both reasons.
+    """
+    note = f"retried after {first_death}"
+    result.setdefault("diagnostics", {})["retried"] = note
+    if result["status"] != "ok":
+        result["error"] = f"{result['error']} ({note})"
+    return result
+
+
+class Attempts:
+    """Which cells' workers died once, and the resulting retry policy: a cell whose worker died
+    (abort, segfault, killed) runs once more in a fresh worker before it is recorded, because a
+    death can come from the worker's history (e.g. exhausted memory mappings) rather than the cell.
+    A timeout is not retried: the cell would most likely hit it again."""
+
+    def __init__(self) -> None:
+        self.first_death: dict[str, str] = {}
+
+    def died(self, cell: Cell, reason: str) -> dict[str, Any] | None:
+        """None: retry the cell; else its final `failed` result (it died twice)."""
+        if cell.key not in self.first_death:
+            self.first_death[cell.key] = reason
+            log.warning("worker died running cell %s (%s); retrying it once in a fresh worker", cell.key, reason)
+            return None
+        return self.finish(cell, base_result(cell, "failed", reason))
+
+    def finish(self, cell: Cell, result: dict[str, Any]) -> dict[str, Any]:
+        """The result to record (marked as retried if it came from a second attempt)."""
+        first = self.first_death.pop(cell.key, None)
+        return result if first is None else retried(result, first)
+
+
+def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int | None = None) -> None:
+    """Run cells on `jobs` persistent worker processes; call on_result(cell, result) for each.
+
+    A worker whose memory mappings pass `recycle_limit(max_maps)` after a cell is replaced by a
+    fresh process on the same core; a cell whose worker died is retried once (see `Attempts`).
+    """
+    limit = recycle_limit(max_maps)
     pending = list(reversed(cells))
+    attempts = Attempts()
     workers = [WorkerProcess(cpu) for cpu in cpu_slots(max(1, min(jobs, len(cells))))]
     try:
         while pending or any(w.busy for w in workers):
@@ -57,58 +102,117 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int) -> None:
             busy = [w for w in workers if w.busy]
             if not busy:
                 continue
-            limit = max(0.0, min(w.deadline for w in busy) - time.monotonic())
-            ready = wait([w.rx for w in busy], timeout=min(limit, 1.0))
+            wait_s = max(0.0, min(w.deadline for w in busy) - time.monotonic())
+            ready = wait([w.rx for w in busy], timeout=min(wait_s, 1.0))
             for w in busy:
                 if w.rx in ready:
                     cell = w.cell
                     kind, payload = w.receive()
                     if kind == "result":
-                        on_result(cell, payload)
+                        on_result(cell, attempts.finish(cell, payload))
+                        if w.worn_out(limit):
+                            _recycle(workers, w, limit)
                     elif kind == "died":
-                        on_result(cell, base_result(cell, "failed", payload))
-                        _replace(workers, w)
+                        final = attempts.died(cell, payload)
+                        fresh = _replace(workers, w)
+                        if final is not None:
+                            on_result(cell, final)
+                            continue
+                        try:
+                            fresh.submit(cell)  # the retry runs in the process that replaces the dead one
+                        except (BrokenPipeError, OSError):
+                            fresh.cell = None
+                            pending.append(cell)
                 elif time.monotonic() >= w.deadline:
                     cell = w.cell
                     w.kill()
-                    on_result(cell, timeout_result(cell))
+                    on_result(cell, attempts.finish(cell, timeout_result(cell)))
                     _replace(workers, w)
     finally:
         for w in workers:
             w.stop() if not w.busy else w.kill()
 
 
-def _replace(workers: list[WorkerProcess], dead: WorkerProcess) -> None:
+def _replace(workers: list[WorkerProcess], dead: WorkerProcess) -> WorkerProcess:
     dead.kill()
-    workers[workers.index(dead)] = WorkerProcess(dead.cpu)
+    fresh = workers[workers.index(dead)] = WorkerProcess(dead.cpu)
+    return fresh
+
+
+def _recycle(workers: list[WorkerProcess], worn: WorkerProcess, limit: int) -> None:
+    """Stop an idle worker whose mappings passed `limit` and start a fresh one on its core."""
+    log.info("recycling worker %d after %d cells: %s memory mappings > limit %d", worn.proc.pid,
+             worn.cells_done, worn.maps, limit)
+    worn.stop()
+    workers[workers.index(worn)] = WorkerProcess(worn.cpu)
 
 
 _THREAD = threading.local()
 
 
-def run_isolated(cell: Cell) -> dict[str, Any]:
-    """Run one cell in this thread's persistent worker process (the Dask task body)."""
+def _thread_worker() -> WorkerProcess:
     worker = getattr(_THREAD, "worker", None)
     if worker is None or worker.proc.poll() is not None:
+        if worker is not None:
+            worker.kill()
         worker = _THREAD.worker = WorkerProcess()
-    worker.submit(cell)
+    return worker
+
+
+def _drop_thread_worker(stop: bool = False) -> None:
+    worker, _THREAD.worker = getattr(_THREAD, "worker", None), None
+    if worker is not None:
+        worker.stop() if stop else worker.kill()
+
+
+def _attempt(cell: Cell) -> tuple[str, dict[str, Any] | str]:
+    """Run the cell once in this thread's worker: ("result", dict), ("died", reason) or ("timeout", dict)."""
+    worker = _thread_worker()
+    try:
+        worker.submit(cell)
+    except (BrokenPipeError, OSError):  # died while idle: a fresh worker, same cell
+        _drop_thread_worker()
+        worker = _thread_worker()
+        worker.submit(cell)
     while True:
         ready = wait([worker.rx], timeout=max(0.0, worker.deadline - time.monotonic()))
         if ready:
             kind, payload = worker.receive()
             if kind == "result":
-                return payload
+                return "result", payload
             if kind == "died":
-                worker.kill()
-                _THREAD.worker = None
-                return base_result(cell, "failed", payload)
+                _drop_thread_worker()
+                return "died", payload
         elif time.monotonic() >= worker.deadline:
-            worker.kill()
-            _THREAD.worker = None
-            return timeout_result(cell)
+            _drop_thread_worker()
+            return "timeout", timeout_result(cell)
 
 
-def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs: int) -> None:
+def run_isolated(cell: Cell, max_maps: int | None = None) -> dict[str, Any]:
+    """Run one cell in this thread's persistent worker process (the Dask task body).
+
+    As in `run_local`: a cell whose worker died runs once more in a fresh worker, and a worker whose
+    memory mappings pass `recycle_limit(max_maps)` is replaced after its cell.
+    """
+    attempts = Attempts()
+    while True:
+        kind, payload = _attempt(cell)
+        if kind == "died":
+            final = attempts.died(cell, payload)
+            if final is None:
+                continue
+            return final
+        if kind == "result":
+            worker = _THREAD.worker
+            if worker.worn_out(recycle_limit(max_maps)):
+                log.info("recycling worker %d after %d cells: %s memory mappings", worker.proc.pid,
+                         worker.cells_done, worker.maps)
+                _drop_thread_worker(stop=True)
+        return attempts.finish(cell, payload)
+
+
+def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs: int,
+             max_maps: int | None = None) -> None:
     """Run cells as Dask tasks (a LocalCluster of `jobs` one-thread workers without a scheduler)."""
     from distributed import Client, LocalCluster, as_completed
 
@@ -120,7 +224,7 @@ def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs
                                dashboard_address=None, env=_dask_worker_env())
         client = Client(cluster)
     try:
-        futures = {client.submit(run_isolated, cell, key=f"cell-{cell.key}", pure=False, retries=0): cell
+        futures = {client.submit(run_isolated, cell, max_maps, key=f"cell-{cell.key}", pure=False, retries=0): cell
                    for cell in cells}
         for future in as_completed(futures):
             cell = futures[future]
@@ -198,10 +302,12 @@ class Progress:
 
 
 def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
-             scheduler: str | None = None, fresh: bool = False, quiet: bool = False) -> dict[str, int]:
+             scheduler: str | None = None, fresh: bool = False, quiet: bool = False,
+             max_maps: int | None = None) -> dict[str, int]:
     """Run the cells not already `ok` (all with fresh) and write each result; return status counts.
 
     Cells of unavailable methods are recorded as `skipped` with the reason, without running.
+    `max_maps` overrides the memory mappings at which a worker is recycled (`worker.recycle_limit`).
     """
     if executor not in ("local", "dask"):
         raise ValueError(f"unknown executor {executor!r}; choose local or dask")
@@ -229,9 +335,9 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
                 runnable.append(cell)
         if runnable:
             if executor == "local":
-                run_local(runnable, on_result, jobs)
+                run_local(runnable, on_result, jobs, max_maps)
             else:
-                run_dask(runnable, on_result, scheduler, jobs)
+                run_dask(runnable, on_result, scheduler, jobs, max_maps)
         outcome = "complete"
     finally:
         progress.close()

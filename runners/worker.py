@@ -5,6 +5,12 @@ method's prints do not corrupt the protocol). Protocol: parent sends a Cell (or 
 the child answers ("started", key) once the cell's modules are imported and then
 ("result", dict). A plain subprocess (not multiprocessing) so that Dask's daemonic worker
 processes can start one too.
+
+Each result carries the worker's count of memory mappings (`diagnostics["worker_maps"]`, lines of
+/proc/self/maps after the cell). XLA's compiled programs add mappings that are never returned (about
+1,800 per NumPyro fit were measured), and at the kernel's vm.max_map_count a compile fails with
+"Cannot allocate memory" and XLA's error path segfaults; the parent therefore replaces a worker whose
+count passes `recycle_limit()` before that happens.
 """
 
 from __future__ import annotations
@@ -25,6 +31,43 @@ THREAD_ENV = {
     "TF_NUM_INTRAOP_THREADS": "1", "TF_NUM_INTEROP_THREADS": "1",
 }
 CPU_ENV = "SHAPEUQ_WORKER_CPU"  # the core a local worker pins itself to (set by the parent)
+MAX_MAPS_ENV = "SHAPEUQ_WORKER_MAX_MAPS"  # overrides the recycle limit (a number of mappings)
+RECYCLE_FRACTION = 0.5  # recycle a worker once its mappings pass this fraction of vm.max_map_count
+DEFAULT_MAX_MAP_COUNT = 65530  # the kernel's default vm.max_map_count
+
+
+def map_count() -> int | None:
+    """Number of memory mappings of this process (lines of /proc/self/maps), None where unknown."""
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:
+        return None
+
+
+def max_map_count() -> int:
+    """The kernel's per-process limit on memory mappings (vm.max_map_count)."""
+    try:
+        with open("/proc/sys/vm/max_map_count") as fh:
+            return int(fh.read().strip())
+    except (OSError, ValueError):
+        return DEFAULT_MAX_MAP_COUNT
+
+
+def recycle_limit(max_maps: int | None = None) -> int:
+    """Mappings above which a worker is replaced: `max_maps`, else $SHAPEUQ_WORKER_MAX_MAPS, else
+    RECYCLE_FRACTION of vm.max_map_count (half leaves room for the next cell's compiles)."""
+    if max_maps is None and os.environ.get(MAX_MAPS_ENV):
+        try:
+            max_maps = int(os.environ[MAX_MAPS_ENV])
+        except ValueError:
+            raise ValueError(f"{MAX_MAPS_ENV} must be a whole number of memory mappings, "
+                             f"got {os.environ[MAX_MAPS_ENV]!r}") from None
+    if max_maps is None:
+        return int(RECYCLE_FRACTION * max_map_count())
+    if max_maps < 1:
+        raise ValueError(f"the worker recycle limit must be at least 1 mapping, got {max_maps}")
+    return int(max_maps)
 
 
 def cpu_slots(jobs: int) -> list[int | None]:
@@ -82,6 +125,12 @@ class WorkerProcess:
         self.rx = Connection(p_read, writable=False)
         self.cell: Any = None
         self.deadline = float("inf")
+        self.cells_done = 0  # results received from this process
+        self.maps: int | None = None  # its memory mappings after the last cell, as it reported
+
+    def worn_out(self, limit: int) -> bool:
+        """Whether this idle worker's mappings passed `limit` (then replace it: see the module doc)."""
+        return not self.busy and self.maps is not None and self.maps > limit
 
     @property
     def busy(self) -> bool:
@@ -103,6 +152,8 @@ class WorkerProcess:
         elif kind == "result":
             self.cell = None
             self.deadline = float("inf")
+            self.cells_done += 1
+            self.maps = payload.get("diagnostics", {}).get("worker_maps")
         return kind, payload
 
     def _death_reason(self) -> str:
@@ -157,6 +208,7 @@ def main(read_fd: int, write_fd: int) -> None:
     tx = Connection(write_fd, readable=False)
     from shapeuq.runners.cell import base_result, prepare, run_cell
 
+    done = 0
     while True:
         try:
             cell = rx.recv()
@@ -170,10 +222,15 @@ def main(read_fd: int, write_fd: int) -> None:
             pass
         tx.send(("started", cell.key))
         result = run_cell(cell)
+        done += 1
+        worker = {"worker_maps": map_count(), "worker_pid": os.getpid(), "worker_cell": done}
+        result["diagnostics"].update(worker)
         try:
             tx.send(("result", result))
         except Exception as exc:  # noqa: BLE001 - e.g. a diagnostic that does not pickle
-            tx.send(("result", base_result(cell, "failed", f"the cell's result could not be sent back: {exc!r}")))
+            failed = base_result(cell, "failed", f"the cell's result could not be sent back: {exc!r}")
+            failed["diagnostics"].update(worker)
+            tx.send(("result", failed))
 
 
 if __name__ == "__main__":

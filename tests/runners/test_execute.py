@@ -1,20 +1,19 @@
-"""Execution: fault injection, resume, determinism, SIGKILL/SIGINT of the runner, Dask == local."""
+"""Execution: every fault kind once, resume, determinism, SIGINT/SIGTERM of the runner, Dask == local.
+
+Retries, recycling, more faults and SIGKILL of the runner with resume: test_faults.py.
+"""
 
 import dataclasses
 import os
 import signal
-import sqlite3
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-from harness_helpers import TOY_SUITE, toy_suite
+from harness_helpers import TOY_SUITE, runner, toy_suite, wait_rows
 
 from shapeuq.core.registry import DATASETS, METHODS, SCENARIOS
 from shapeuq.core.types import Context
-from shapeuq.runners.cli import main
 from shapeuq.runners.execute import run_plan
 from shapeuq.runners.store import Store
 from shapeuq.runners.suite import load_suite
@@ -85,64 +84,12 @@ def test_rerun_computes_nothing_and_fresh_is_deterministic(fault_run):
     assert before == after
 
 
-def _runner(root, *args):
-    cmd = [sys.executable, "-m", "shapeuq.runners.cli", "run", *args, "--plugin", "shapeuq_testplugin",
-           "--results", str(root), "--quiet"]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_rows(root, n, proc, limit=120):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < limit:
-        assert proc.poll() is None, proc.communicate()
-        try:
-            with sqlite3.connect(root / "results.sqlite", timeout=5) as db:
-                if db.execute("SELECT COUNT(*) FROM cells").fetchone()[0] >= n:
-                    return
-        except sqlite3.OperationalError:
-            pass
-        time.sleep(0.05)
-    raise AssertionError("the runner wrote no rows in time")
-
-
-def _children(pid):
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
-    return [int(p) for p in out.split()]
-
-
-def test_sigkill_mid_run_then_resume_stores_each_cell_once(discovered, tmp_path, capsys):
-    path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [0.2, 0.21, 0.22] }'], reps=2,
-                     shapes='"all"')
-    n_cells = 3 * 2 * 4
-    root = tmp_path / "res"
-    proc = _runner(root, str(path), "--jobs", "2")
-    _wait_rows(root, 3, proc)
-    workers = _children(proc.pid)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    with Store(root) as store:
-        partial = store.statuses()
-    assert 3 <= len(partial) < n_cells and set(partial.values()) == {"ok"}
-    deadline = time.monotonic() + 10  # the workers die with their parent (PR_SET_PDEATHSIG)
-    while any(os.path.exists(f"/proc/{w}") and open(f"/proc/{w}/stat").read().split()[2] != "Z" for w in workers):
-        assert time.monotonic() < deadline, "worker processes outlived the killed runner"
-        time.sleep(0.05)
-    assert main(["run", str(path), "--plugin", "shapeuq_testplugin", "--results", str(root), "--quiet"]) == 0
-    assert f"{len(partial)} already ok, computed {n_cells - len(partial)}" in capsys.readouterr().err
-    with Store(root) as store:
-        rows = store.rows(suite="toyrun")
-        keys = [r[0] for r in store.db.execute("SELECT key FROM cells")]
-    assert len(keys) == len(set(keys)) == n_cells
-    assert {r["status"] for r in rows} == {"ok"}
-    assert {c.key for c in load_suite(str(path)).cells} == set(keys)
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_and_sigterm_stop_cleanly(discovered, tmp_path, sig):
     path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [0.3, 0.31] }'], reps=3, shapes='"all"')
     root = tmp_path / "res"
-    proc = _runner(root, str(path), "--jobs", "2")
-    _wait_rows(root, 2, proc)
+    proc = runner(root, str(path), "--jobs", "2")
+    wait_rows(root, 2, proc)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

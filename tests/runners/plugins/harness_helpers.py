@@ -1,5 +1,9 @@
 """Helpers shared by the harness tests (importable because conftest puts this folder on sys.path)."""
 
+import sqlite3
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 PLUGINS = Path(__file__).parent
@@ -16,3 +20,31 @@ def toy_suite(tmp_path: Path, methods: list[str], *, timeout_s: float = 4, reps:
     path = tmp_path / f"{name}.toml"
     path.write_text(text)
     return path
+
+
+def runner(root: Path, *args: str, plugin: str = "shapeuq_testplugin") -> subprocess.Popen:
+    """Start `shapeuq run ARGS` as a subprocess writing to the store in `root`."""
+    cmd = [sys.executable, "-m", "shapeuq.runners.cli", "run", *args, "--plugin", plugin,
+           "--results", str(root), "--quiet"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_rows(root: Path, n: int, proc: subprocess.Popen, limit: float = 120) -> None:
+    """Wait until the runner `proc` has written at least n rows to the store in `root`."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit:
+        assert proc.poll() is None, proc.communicate()
+        try:
+            with sqlite3.connect(root / "results.sqlite", timeout=5) as db:
+                if db.execute("SELECT COUNT(*) FROM cells").fetchone()[0] >= n:
+                    return
+        except sqlite3.OperationalError:
+            pass
+        time.sleep(0.05)
+    raise AssertionError("the runner wrote no rows in time")
+
+
+def children(pid: int) -> list[int]:
+    """Process ids of the children of `pid`."""
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
