@@ -88,6 +88,10 @@ def _scalar(val: Any) -> Any:
     return str(val)
 
 
+def _nonfinite(val: float) -> str:
+    return "NaN" if math.isnan(val) else str(val)
+
+
 def _load_atlas(name: str) -> Any:
     if name not in _ATLASES:
         from shapeuq.methods.deepsdf.atlas import load_atlas
@@ -158,13 +162,15 @@ def run_cell(cell: Cell) -> dict[str, Any]:
                     metric_arrays[col] = val
                     continue
                 val = float(val)
-                if math.isnan(val):
-                    raise ValueError(f"returned NaN in metric column {col!r} of metric function {name!r}")
+                if not math.isfinite(val):  # NaN or inf: a broken predictive, never a score
+                    raise ValueError(f"returned {_nonfinite(val)} in metric column {col!r} of metric function "
+                                     f"{name!r}; scores must be finite (check the predictive mean and std "
+                                     f"of method {cell.method!r})")
                 metrics[col] = val
         diagnostics = {k: _scalar(v) for k, v in reconstruction.diagnostics.items()}
         for name, val in diagnostics.items():
-            if isinstance(val, float) and math.isnan(val):
-                raise ValueError(f"returned NaN in diagnostic {name!r} of method {cell.method!r}")
+            if isinstance(val, float) and not math.isfinite(val):
+                raise ValueError(f"returned {_nonfinite(val)} in diagnostic {name!r} of method {cell.method!r}")
         diagnostics.update(metrics_s=time.perf_counter() - t1)
         diagnostics.update({f"metric_error.{name}": msg for name, msg in metric_errors.items()})
         artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}

@@ -312,6 +312,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     if executor not in ("local", "dask"):
         raise ValueError(f"unknown executor {executor!r}; choose local or dask")
     jobs = jobs or default_jobs()
+    store.acquire()  # one runner per results directory (a second gets StoreBusy); released in the finally
     store.plan(suite, cells, metric_columns(cells))
     done = store.statuses()
     to_run = [c for c in cells if fresh or done.get(c.key) != "ok"]
@@ -343,4 +344,5 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
         progress.close()
         store.finish_run(run_id, finished_at=now(), computed=sum(progress.counts.values()),
                          wall_s=time.monotonic() - t0, outcome=outcome)
+        store.release()
     return {s: progress.counts[s] for s in STATUSES}

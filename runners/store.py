@@ -1,32 +1,42 @@
 """Results store: SQLite (WAL) with one row per cell, arrays as content-addressed .npz beside it.
 
-Only the parent process writes. Each write is one transaction, so an interrupted run loses
-at most the cells in flight. Tables: `cells` (one row per cell key), `suite_cells` (which
-suite planned which cell, so one cell can serve several suites), `columns` (metric column
-unit/direction for the leaderboard) and `runs` (provenance of each `shapeuq run`).
+Only the parent process writes, and only one runner at a time: `Store.lock()` holds an
+exclusive flock on `run.lock` for the length of a run. Each write is one transaction, so an
+interrupted run loses at most the cells in flight. Tables: `cells` (one row per cell key,
+with its readable definition), `suite_cells` (which suite plans which cell in which slot, so
+one cell can serve several suites; a cell that replaces another in the same slot, e.g. after a
+method version bump, drops the old one from the plan), `columns` (metric column unit/direction
+for the leaderboard) and `runs` (provenance of each `shapeuq run`; a run whose process died
+is marked `killed` with the wall time up to its last written cell).
 """
 
 from __future__ import annotations
 
+import contextlib
+import datetime as _dt
+import fcntl
 import hashlib
 import json
 import os
+import socket
 import sqlite3
 import tempfile
+import time
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 
 STATUSES = ("ok", "failed", "timeout", "skipped")
 DB_NAME = "results.sqlite"
+LOCK_NAME = "run.lock"
 CELL_COLUMNS = (
     "key", "suite", "experiment", "method", "method_label", "params", "dataset", "shape",
     "scenario", "scenario_label", "scenario_params", "repetition", "status", "metrics",
     "diagnostics", "artifacts", "runtime_s", "error", "versions", "host", "started_at",
-    "finished_at", "reference",
+    "finished_at", "reference", "definition",
 )
-JSON_COLUMNS = ("params", "scenario_params", "metrics", "diagnostics", "artifacts", "versions")
+JSON_COLUMNS = ("params", "scenario_params", "metrics", "diagnostics", "artifacts", "versions", "definition")
 SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS cells (
     key TEXT PRIMARY KEY, suite TEXT NOT NULL, experiment TEXT NOT NULL, method TEXT NOT NULL,
@@ -36,17 +46,21 @@ CREATE TABLE IF NOT EXISTS cells (
     status TEXT NOT NULL CHECK (status IN ({", ".join(repr(s) for s in STATUSES)})),
     metrics TEXT NOT NULL, diagnostics TEXT NOT NULL, artifacts TEXT NOT NULL, runtime_s REAL,
     error TEXT, versions TEXT NOT NULL, host TEXT, started_at TEXT, finished_at TEXT,
-    reference INTEGER NOT NULL DEFAULT 0
+    reference INTEGER NOT NULL DEFAULT 0, definition TEXT NOT NULL DEFAULT '{{}}'
 );
 CREATE INDEX IF NOT EXISTS cells_experiment ON cells (experiment, method_label);
 CREATE TABLE IF NOT EXISTS suite_cells (suite TEXT NOT NULL, key TEXT NOT NULL, position INTEGER,
-    PRIMARY KEY (suite, key));
+    slot TEXT, PRIMARY KEY (suite, key));
 CREATE TABLE IF NOT EXISTS columns (name TEXT PRIMARY KEY, unit TEXT, direction TEXT, doc TEXT,
     function TEXT, position INTEGER);
 CREATE TABLE IF NOT EXISTS runs (id INTEGER PRIMARY KEY AUTOINCREMENT, suite TEXT, started_at TEXT,
     finished_at TEXT, cores INTEGER, jobs INTEGER, executor TEXT, git_revision TEXT,
     planned INTEGER, computed INTEGER, wall_s REAL, outcome TEXT);
 """
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
 def array_hash(arr: np.ndarray) -> str:
@@ -58,23 +72,138 @@ def array_hash(arr: np.ndarray) -> str:
     return h.hexdigest()
 
 
+class StoreError(RuntimeError):
+    """The results store cannot be used as asked; the message names the path and the fix."""
+
+
+class StoreBusy(StoreError):
+    """Another runner holds the results directory."""
+
+
+def cell_slot(experiment: str, method_label: str, shape: str, scenario_label: str, repetition: int) -> str:
+    """A cell's place in a suite's grid; a new key in the same slot supersedes the old one."""
+    return json.dumps([experiment, method_label, shape, scenario_label, int(repetition)], separators=(",", ":"))
+
+
 class Store:
     """The results of every cell under `root` (`root/results.sqlite`, `root/arrays/`)."""
 
     def __init__(self, root: str | os.PathLike, *, create: bool = True):
         self.root = Path(root)
         self.path = self.root / DB_NAME
+        self._lock_fd: int | None = None
+        self._lock_depth = 0
+        self._run: tuple[int, float] | None = None  # (run id, monotonic start) while a run writes
+        if self.root.exists() and not self.root.is_dir():
+            raise StoreError(f"results path {self.root} is a file, not a directory; give --results a "
+                             "directory (it is created if missing) or move the file away")
         if not self.path.exists() and not create:
             raise FileNotFoundError(
                 f"no results store at {self.path}; run `shapeuq run SUITE --results {self.root}` first")
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=NORMAL")
-        self.db.executescript(SCHEMA)
+        if create:
+            try:
+                self.root.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StoreError(f"cannot create the results directory {self.root} ({exc.strerror}); "
+                                 "give --results a directory you can write to") from None
+        writable = os.access(self.root, os.W_OK) and (not self.path.exists() or os.access(self.path, os.W_OK))
+        if create and not writable:
+            raise StoreError(f"results directory {self.root} is not writable; make it writable "
+                             f"(chmod u+w {self.root}) or give --results a directory you can write to")
+        try:
+            if writable:
+                self.db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
+                self.db.execute("PRAGMA journal_mode=WAL")
+                self.db.execute("PRAGMA synchronous=NORMAL")
+                self.db.executescript(SCHEMA)
+                self._migrate()
+            else:  # reading a store in a read-only directory (status, export, publish)
+                self.db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True,
+                                          timeout=60, isolation_level=None)
+                self.db.execute("SELECT COUNT(*) FROM cells").fetchone()
+        except sqlite3.Error as exc:
+            raise StoreError(f"cannot open the results store {self.path} ({exc}); check that it is a "
+                             "shapeuq results.sqlite and that its directory is writable, or give "
+                             "--results another directory") from None
+
+    def _migrate(self) -> None:
+        """Add the columns of newer versions to a store written by an older one."""
+        for table, column, decl in (("cells", "definition", "TEXT NOT NULL DEFAULT '{}'"),
+                                    ("suite_cells", "slot", "TEXT")):
+            have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
+            if column not in have:
+                self.db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {decl}")
+        missing = self.db.execute(
+            "SELECT s.suite, s.key, c.experiment, c.method_label, c.shape, c.scenario_label, c.repetition "
+            "FROM suite_cells s JOIN cells c ON c.key = s.key WHERE s.slot IS NULL").fetchall()
+        if missing:
+            with self.db:
+                self.db.executemany("UPDATE suite_cells SET slot = ? WHERE suite = ? AND key = ?",
+                                    [(cell_slot(*r[2:]), r[0], r[1]) for r in missing])
 
     def close(self) -> None:
+        self._lock_depth = min(self._lock_depth, 1)
+        self.release()
         self.db.close()
+
+    # --- one runner at a time -----------------------------------------------------------
+    def acquire(self) -> None:
+        """Take the results directory exclusively for a run (re-entrant: counted per Store).
+
+        Another holder (a second `shapeuq run` on the same directory, or another Store here)
+        raises StoreBusy naming its PID. The kernel drops the lock when its process dies, so on
+        taking it every run still `running` belongs to a dead process: it is marked `killed`.
+        """
+        if self._lock_fd is not None:
+            self._lock_depth += 1
+            return
+        path = self.root / LOCK_NAME
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise StoreError(f"cannot create the lock file {path} ({exc.strerror}); "
+                             "give --results a directory you can write to") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 512, 0).decode(errors="replace").strip() or "a process that is starting"
+            os.close(fd)
+            raise StoreBusy(f"results directory {self.root} is in use by another run ({holder}; lock file "
+                            f"{path}); wait for it to finish or stop it, or give --results another "
+                            "directory") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"PID {os.getpid()} on {socket.gethostname()}, since {_now()}\n".encode(), 0)
+        self._lock_fd, self._lock_depth = fd, 1
+        self.mark_killed_runs()
+
+    def release(self) -> None:
+        """Undo one `acquire`; the last one frees the directory for the next runner."""
+        if self._lock_fd is None:
+            return
+        self._lock_depth -= 1
+        if self._lock_depth > 0:
+            return
+        fd, self._lock_fd = self._lock_fd, None
+        os.ftruncate(fd, 0)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[None]:
+        """`acquire` ... `release` as a with-block."""
+        self.acquire()
+        try:
+            yield
+        finally:
+            self.release()
+
+    def mark_killed_runs(self) -> int:
+        """Mark runs left `running` by a dead process as `killed` (call while holding the lock);
+        their wall time and cell count stay as of their last written cell. Returns how many."""
+        with self.db:
+            cur = self.db.execute("UPDATE runs SET outcome = 'killed', wall_s = COALESCE(wall_s, 0), "
+                                  "finished_at = COALESCE(finished_at, started_at) WHERE outcome = 'running'")
+        return cur.rowcount
 
     def __enter__(self) -> Store:
         return self
@@ -123,6 +252,7 @@ class Store:
             "versions": result.get("versions", {}), "host": result.get("host"),
             "started_at": result.get("started_at"), "finished_at": result.get("finished_at"),
             "reference": int(bool(cell.reference)),
+            "definition": cell.definition() if hasattr(cell, "definition") else {},
         }
         values = [json.dumps(row[c], sort_keys=True) if c in JSON_COLUMNS else row[c] for c in CELL_COLUMNS]
         with self.db:
@@ -130,24 +260,62 @@ class Store:
             self.db.execute(
                 f"INSERT OR REPLACE INTO cells ({', '.join(CELL_COLUMNS)}) "
                 f"VALUES ({', '.join('?' * len(CELL_COLUMNS))})", values)
+            if self._run is not None:  # the run's row says how far it got, should its process die
+                run_id, t0 = self._run
+                self.db.execute("UPDATE runs SET computed = COALESCE(computed, 0) + 1, wall_s = ?, "
+                                "finished_at = ? WHERE id = ?", (time.monotonic() - t0, _now(), run_id))
 
-    def plan(self, suite: str, cells: Iterable[Any], columns: Iterable[tuple]) -> None:
-        """Record which cells a suite holds and the metric columns' specs (one transaction)."""
+    def plan(self, suite: str, cells: Iterable[Any], columns: Iterable[tuple], *, complete: bool = False) -> None:
+        """Record which cells a suite holds and the metric columns' specs (one transaction).
+
+        A cell whose slot (experiment, method label, shape, scenario label, repetition) the
+        suite held under another key replaces it in the plan, so status, export and publish see
+        only the current cells; with `complete`, `cells` is the whole suite and every other
+        cell leaves its plan. The superseded rows stay in `cells` (reused if their key returns).
+        """
+        cells = list(cells)
         with self.db:
             self.db.execute("BEGIN IMMEDIATE")
-            self.db.executemany("INSERT OR REPLACE INTO suite_cells (suite, key, position) VALUES (?, ?, ?)",
-                                [(suite, c.key, i) for i, c in enumerate(cells)])
+            old = {key: (slot, pos) for key, slot, pos in self.db.execute(
+                "SELECT key, slot, position FROM suite_cells WHERE suite = ?", (suite,))}
+            by_slot = {slot: key for key, (slot, _) in old.items() if slot is not None}
+            keys = {c.key for c in cells}
+            drop = set(old) - keys if complete else set()
+            rows = []
+            next_pos = max((pos for _, pos in old.values() if pos is not None), default=-1) + 1
+            for i, c in enumerate(cells):
+                slot = cell_slot(c.experiment, c.method_label, c.shape, c.scenario_label, c.repetition)
+                replaced = by_slot.get(slot)
+                if replaced is not None and replaced != c.key and replaced not in keys:
+                    drop.add(replaced)
+                if complete:
+                    pos = i
+                elif c.key in old:
+                    pos = old[c.key][1]
+                elif replaced is not None and replaced not in keys:
+                    pos = old[replaced][1]
+                else:
+                    pos, next_pos = next_pos, next_pos + 1
+                rows.append((suite, c.key, pos, slot))
+            self.db.executemany("DELETE FROM suite_cells WHERE suite = ? AND key = ?",
+                                [(suite, k) for k in drop])
+            self.db.executemany("INSERT OR REPLACE INTO suite_cells (suite, key, position, slot) "
+                                "VALUES (?, ?, ?, ?)", rows)
             self.db.executemany(
                 "INSERT OR REPLACE INTO columns (name, unit, direction, doc, function, position) "
                 "VALUES (?, ?, ?, ?, ?, ?)", list(columns))
 
     def start_run(self, **info: Any) -> int:
+        """Insert a run row; the cells written until `finish_run` update its count and wall time."""
         with self.db:
             cur = self.db.execute(
                 f"INSERT INTO runs ({', '.join(info)}) VALUES ({', '.join('?' * len(info))})", list(info.values()))
+        self._run = (int(cur.lastrowid), time.monotonic())
         return int(cur.lastrowid)
 
     def finish_run(self, run_id: int, **info: Any) -> None:
+        if self._run is not None and self._run[0] == run_id:
+            self._run = None
         with self.db:
             self.db.execute(f"UPDATE runs SET {', '.join(f'{k} = ?' for k in info)} WHERE id = ?",
                             [*info.values(), run_id])
@@ -165,6 +333,8 @@ class Store:
         if suite is not None:
             sql += " JOIN suite_cells s ON s.key = c.key AND s.suite = ?"
             args.append(suite)
+        else:  # the cells some suite plans now (superseded rows are history, not results)
+            where.append("c.key IN (SELECT key FROM suite_cells)")
         if experiment is not None:
             where.append("c.experiment = ?")
             args.append(experiment)

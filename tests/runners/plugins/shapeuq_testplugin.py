@@ -1,7 +1,7 @@
 """Test-only pieces for the harness tests (never part of the shipped registry).
 
 A tiny dataset of octahedra, a point scenario, one metric function, one experiment, and
-methods that succeed, raise, hang, abort, segfault, get SIGKILLed, return NaN, sleep, miss a dependency or need normals.
+methods that succeed, raise, hang, abort, segfault, get SIGKILLed, return NaN or inf, sleep, miss a dependency or need normals.
 Imported by name (`--plugin shapeuq_testplugin`); tests/runners/conftest.py puts it on the path.
 """
 
@@ -135,6 +135,14 @@ class ToyOOM(ToyMean):
 class ToyNaN(ToyMean):
     def fit(self, observation, context):
         return ToyRecon(observation.points.mean(axis=0), float("nan"), 0.5)
+
+
+@method("toy-inf")
+class ToyInf(ToyMean):
+    """A finite mean with an infinite predictive std (e.g. a diverged variance)."""
+
+    def fit(self, observation, context):
+        return ToyRecon(observation.points.mean(axis=0), 10.0, float("inf"))
 
 
 @method("toy-missing-dep")

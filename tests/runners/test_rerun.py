@@ -1,0 +1,38 @@
+"""Reruns: a cell is reused while its definition holds and recomputed when any part changes;
+non-finite scores fail the cell."""
+
+import pytest
+from harness_helpers import toy_suite
+
+from shapeuq.core.registry import EXPERIMENTS, METHODS
+from shapeuq.runners.execute import run_plan
+from shapeuq.runners.store import Store
+from shapeuq.runners.suite import load_suite
+
+
+def run(root, path):
+    suite = load_suite(str(path))
+    with Store(root) as store:
+        computed = run_plan(suite.cells, store, suite=suite.name, jobs=1, quiet=True)
+        return sum(computed.values()), store.counts(suite.name)["toy"], store.rows(suite=suite.name)
+
+
+def test_changed_definition_recomputes_unchanged_reuses(discovered, tmp_path, monkeypatch):
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    root = tmp_path / "results"
+    computed, counts, rows = run(root, path)
+    assert computed == 2 and counts["ok"] == 2
+    assert run(root, path)[0] == 0  # nothing changed: both cells reused
+    monkeypatch.setitem(EXPERIMENTS.get("toy").metric_options, "toy-error", {"scale": 4.0})
+    computed, counts, new = run(root, path)
+    assert computed == 2 and counts == {"ok": 2, "failed": 0, "timeout": 0, "skipped": 0}
+    assert [r["metrics"]["toy_abs"] for r in new] == pytest.approx([2 * r["metrics"]["toy_abs"] for r in rows])
+    monkeypatch.setattr(METHODS.get("toy-mean"), "version", "2")
+    computed, counts, _ = run(root, path)
+    assert computed == 2 and counts["ok"] == 2  # the superseded rows are not counted
+
+
+def test_infinite_predictive_fails_the_cell(discovered, tmp_path):
+    _, counts, rows = run(tmp_path / "results", toy_suite(tmp_path, ['method = "toy-inf"']))
+    assert counts["failed"] == 2 and counts["ok"] == 0
+    assert "returned inf in metric column 'toy_std' of metric function 'toy-error'" in rows[0]["error"]
