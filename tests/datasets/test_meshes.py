@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 
@@ -88,16 +86,36 @@ def test_degenerate_faces():
     assert len(shape.faces[2]) == len(f)
 
 
-def test_units_warning_and_conversion():
+def test_heart_in_metres_or_centimetres_is_refused_unless_units_say_so():
     surf = {k: (v / 1000.0, f) for k, (v, f) in _spheres().items()}
-    with pytest.warns(UserWarning, match="looks like metres; pass units='m'"):
+    with pytest.raises(MeshValidationError, match='looks like metres; pass units="m"'):
         shape_from_meshes(surf, crossing_tol_mm=None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        shape = shape_from_meshes(surf, units="m")
+    shape = shape_from_meshes(surf, units="m")
     np.testing.assert_allclose(shape.sdf(np.zeros((1, 3)), 1), [-28.0], atol=0.5)
-    with pytest.warns(UserWarning, match="micrometres"):
+    assert shape.volume(0) > 30.0  # mL: r 20 mm gives 33.5 mL, not the 0 mL of an unscaled metre heart
+    with pytest.raises(MeshValidationError, match='looks like centimetres; pass units="cm"'):
+        shape_from_meshes({k: (v / 10.0, f) for k, (v, f) in _spheres().items()})
+    with pytest.raises(MeshValidationError, match='micrometres; pass units="um"'):
         shape_from_meshes({k: (v * 1000.0, f) for k, (v, f) in _spheres().items()}, crossing_tol_mm=None)
+
+
+def test_one_surface_in_metres_among_mm_is_refused_by_name(tmp_path):
+    import trimesh
+
+    surf = _spheres()
+    v, f = surf["rv_endo"]
+    surf["rv_endo"] = (v / 1000.0, f)  # the whole heart still looks like mm
+    with pytest.raises(MeshValidationError, match=r"surface rv_endo is 0\.0\d+ mm across, \d+x smaller.*metres"):
+        shape_from_meshes(surf, crossing_tol_mm=None)
+    surf["rv_endo"] = (v / 10.0, f)
+    with pytest.raises(MeshValidationError, match="surface rv_endo .*centimetres"):
+        shape_from_meshes(surf, crossing_tol_mm=None)
+    paths = {}
+    for name, (vv, ff) in _spheres().items():
+        paths[name] = tmp_path / f"{name}.ply"
+        trimesh.Trimesh(vv / 1000.0 if name == "lv_epi" else vv, ff, process=False).export(paths[name])
+    with pytest.raises(MeshValidationError, match=r"surface lv_epi \(from '.*lv_epi\.ply'\).*metres"):
+        load_shape(paths)
 
 
 def test_crossing_surfaces():
