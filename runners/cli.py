@@ -54,7 +54,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from shapeuq.runners.execute import run_plan
+    from shapeuq.runners.execute import metric_columns, run_plan
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import load_suite
 
@@ -67,7 +67,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         _log(f"suite {suite.name!r} has no cells to run")
         return 0
     signal.signal(signal.SIGTERM, _interrupt)  # e.g. SLURM at the end of a job: stop like Ctrl-C
-    with Store(args.results) as store:
+    with Store(args.results) as store, store.lock():
+        # the whole suite is the plan (cells that left it or were superseded leave status/export/publish)
+        store.plan(suite.name, suite.cells, metric_columns(suite.cells), complete=True)
         try:
             counts = run_plan(cells, store, suite=suite.name, executor=args.executor, jobs=args.jobs,
                               scheduler=args.scheduler, fresh=args.fresh, quiet=args.quiet)
@@ -112,6 +114,9 @@ def export_frame(results: str, suite: str | None = None):
     from shapeuq.runners.store import Store
 
     with Store(results, create=False) as store:
+        if suite is not None and suite not in store.suites():
+            raise ValueError(f"--suite {suite!r} has no results in {store.path}; "
+                             f"it holds {', '.join(store.suites()) or 'no suite yet'}")
         rows = store.rows(suite=suite)
         order = [c["name"] for c in store.columns()]
     seen = {k for r in rows for k in r["metrics"]}
@@ -126,6 +131,10 @@ def export_frame(results: str, suite: str | None = None):
 def cmd_export(args: argparse.Namespace) -> int:
     frame = export_frame(args.results, args.suite)
     out = Path(args.out or Path(args.results) / f"cells.{args.format}")
+    if frame.empty:  # never replace an earlier export with a header-only file
+        raise ValueError(f"no cells to export from {Path(args.results) / 'results.sqlite'}"
+                         + (f" for suite {args.suite!r}" if args.suite else "")
+                         + f"; nothing written ({out} is left as it is); run a suite first")
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.format == "csv":
         frame.to_csv(out, index=False)
@@ -169,6 +178,17 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (e.g. --jobs)."""
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if val < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {val}")
+    return val
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--plugin", action="append", metavar="MODULE",
@@ -191,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("suite", help="suite name (runners/suites/NAME.toml) or path to a .toml file")
     p.add_argument("--only", metavar="EXPERIMENT[,...]", help="run only these experiments")
     p.add_argument("--methods", metavar="A,B", help="run only these methods (names or labels)")
-    p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, default=None, metavar="N", help="worker processes (default: one per core)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (default: a LocalCluster)")
     p.add_argument("--fresh", action="store_true", help="recompute cells that are already ok")
@@ -253,9 +273,11 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] in EXTERNAL_COMMANDS:
         return run_external(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
+    from shapeuq.runners.store import StoreError
+
     try:
         return args.func(args)
-    except (ValueError, RegistryError, FileNotFoundError, ImportError) as exc:
+    except (ValueError, RegistryError, FileNotFoundError, ImportError, StoreError) as exc:
         _log(f"shapeuq {args.command}: error: {exc}")
         return 2
 

@@ -94,3 +94,66 @@ def test_external_commands_are_handed_their_arguments(tmp_path, monkeypatch, cap
     assert "got ['--profile', 'tiny']" in capsys.readouterr().out
     assert main(["regtest-gone"]) == 2
     assert "unavailable here: regtest_cmd_missing could not be imported" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("jobs", ["0", "-1", "two"])
+def test_jobs_must_be_a_positive_integer(jobs, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "smoke", "--jobs", jobs])
+    assert exit_.value.code == 2
+    assert f"argument --jobs: must be an integer >= 1, got {jobs if jobs == 'two' else int(jobs)}" \
+        in capsys.readouterr().err.replace("'", "")
+
+
+def test_results_path_errors_name_the_path(discovered, tmp_path, capsys):
+    suite = toy_suite(tmp_path, ['method = "toy-mean"'])
+    file = tmp_path / "results.txt"
+    file.write_text("x")
+    for command in (["run", str(suite), "--plugin", "shapeuq_testplugin", "--quiet"], ["status"],
+                    ["export", "--format", "csv"]):
+        assert main([*command, "--results", str(file)]) == 2
+        err = capsys.readouterr().err
+        assert f"error: results path {file} is a file, not a directory" in err and "Traceback" not in err
+
+
+def test_second_runner_on_one_results_dir_is_refused(discovered, tmp_path, capsys):
+    import os
+
+    from shapeuq.runners.store import Store
+
+    suite = toy_suite(tmp_path, ['method = "toy-mean"'])
+    with Store(tmp_path / "results") as holder, holder.lock():
+        assert main(["run", str(suite), "--plugin", "shapeuq_testplugin", "--quiet",
+                     "--results", str(tmp_path / "results")]) == 2
+    assert f"is in use by another run (PID {os.getpid()} on " in capsys.readouterr().err
+
+
+def test_version_bump_and_export_refusals(discovered, tmp_path, monkeypatch, capsys):
+    from shapeuq.core.registry import METHODS
+
+    suite = toy_suite(tmp_path, ['method = "toy-mean"'])
+    results, out = tmp_path / "results", tmp_path / "cells.csv"
+    args = ["--plugin", "shapeuq_testplugin", "--results", str(results)]
+    assert main(["run", str(suite), "--quiet", *args]) == 0
+    monkeypatch.setattr(METHODS.get("toy-mean"), "version", "2")
+    assert main(["run", str(suite), "--quiet", *args]) == 0
+    assert "0 already ok, computed 2" in capsys.readouterr().err
+    assert main(["status", "--results", str(results)]) == 0
+    assert capsys.readouterr().out.splitlines()[1].split() == ["toyrun", "toy", "2", "0", "0", "0"]
+    assert main(["export", "--format", "csv", "--out", str(out), "--results", str(results)]) == 0
+    assert len(pd.read_csv(out)) == 2
+    from shapeuq.leaderboard.publish import build_tables
+    from shapeuq.runners.store import Store
+
+    with Store(results, create=False) as store:  # the leaderboard sees the current 2 cells, not 4
+        (row,) = build_tables(store, "toyrun")["toy"].rows
+        assert (row.n_ok, row.n_cells) == (2, 2)
+    before = out.read_text()
+    assert main(["export", "--format", "csv", "--out", str(out), "--results", str(results), "--suite", "typo"]) == 2
+    err = capsys.readouterr().err
+    assert "--suite 'typo' has no results in" in err and "it holds toyrun" in err
+    assert out.read_text() == before  # refused before anything was written
+    # a store without cells: refused, the earlier export stays as it was
+    Store(tmp_path / "empty").close()
+    assert main(["export", "--format", "csv", "--out", str(out), "--results", str(tmp_path / "empty")]) == 2
+    assert "no cells to export" in capsys.readouterr().err and out.read_text() == before
