@@ -36,3 +36,25 @@ def test_infinite_predictive_fails_the_cell(discovered, tmp_path):
     _, counts, rows = run(tmp_path / "results", toy_suite(tmp_path, ['method = "toy-inf"']))
     assert counts["failed"] == 2 and counts["ok"] == 0
     assert "returned inf in metric column 'toy_std' of metric function 'toy-error'" in rows[0]["error"]
+
+
+def test_sigkilled_runner_is_marked_killed_on_the_next_run(discovered, tmp_path, capsys):
+    import signal
+
+    from harness_helpers import runner, wait_rows
+
+    from shapeuq.runners.cli import main
+
+    path = toy_suite(tmp_path, ['method = "toy-mean"\nparams = { sleep_s = 0.4 }'], reps=2)
+    root = tmp_path / "results"
+    proc = runner(root, str(path), "--jobs", "1")
+    wait_rows(root, 1, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert main(["run", str(path), "--plugin", "shapeuq_testplugin", "--results", str(root), "--quiet"]) == 0
+    with Store(root, create=False) as store:
+        killed, resumed = store.runs()
+        assert store.counts("toyrun")["toy"]["ok"] == 4
+    assert killed["outcome"] == "killed" and killed["computed"] >= 1 and killed["wall_s"] > 0.3
+    assert killed["finished_at"] > killed["started_at"]
+    assert resumed["outcome"] == "complete" and resumed["computed"] == 4 - killed["computed"]
