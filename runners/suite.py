@@ -278,9 +278,9 @@ _DIGESTS: dict[tuple, str] = {}
 
 
 def atlas_digest(atlas: str, check: _Checker) -> str:
-    """sha256 of the checkpoint file that `atlas` names (a shipped name or a path); cached per
-    (file, inode, size, mtime, ctime). A shipped name whose file is missing gives "missing" (its cells then say
-    how to train it); anything else that is no checkpoint is refused."""
+    """sha256 of the checkpoint file that `atlas` names (a shipped name or a path), cached per
+    (file, inode, size, mtime, ctime). A shipped name whose file is missing gives "missing" (its
+    cells then say how to train it); anything else that is no checkpoint is refused."""
     from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR, NAMED, resolve
 
     path = resolve(atlas)
