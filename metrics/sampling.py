@@ -94,8 +94,8 @@ def sampling(shape, observation, reconstruction) -> dict[str, float]:
     return out
 
 
+# the fit's wall time is the cell's own `runtime_s` column (the harness measures it), never a metric column
 _COST_COLUMNS = [
-    MetricSpec("runtime_s", "s", "lower", "wall time of the method's fit (measured by the harness)"),
     MetricSpec("warmup_s", "s", "lower", "wall time of the sampler's warm-up"),
     MetricSpec("sampling_s", "s", "lower", "wall time of the sampler after warm-up"),
     MetricSpec("grad_evals", "", "lower", "potential/gradient evaluations, warm-up included"),
@@ -110,7 +110,7 @@ def cost(shape, observation, reconstruction) -> dict[str, float]:
     out = {spec.name: float(reconstruction.diagnostics[spec.name]) for spec in _COST_COLUMNS
            if reconstruction.diagnostics.get(spec.name) is not None}
     if not out:
-        raise ObservationError("the reconstruction reports no cost diagnostics (runtime_s, grad_evals, ...)")
+        raise ObservationError("the reconstruction reports no cost diagnostics (grad_evals, peak_rss_mb, ...)")
     return out
 
 

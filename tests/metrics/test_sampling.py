@@ -89,6 +89,6 @@ def test_sampling_metric_without_samples_is_not_applicable():
 
 def test_cost_metric_reports_present_diagnostics_only():
     out = cost(None, None, _Rec((0,), diagnostics={"runtime_s": 1.5, "grad_evals": 20, "step_size": 0.1}))
-    assert out == {"runtime_s": 1.5, "grad_evals": 20.0}
+    assert out == {"grad_evals": 20.0}  # runtime_s is the cell's own column
     with pytest.raises(ObservationError):
         cost(None, None, _Rec((0,)))
