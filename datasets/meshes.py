@@ -475,9 +475,14 @@ def _is_simple(q: np.ndarray) -> bool:
     return not np.any((d1 <= 0) & (d2 <= 0))
 
 
-def _ear_clip(q: np.ndarray, tol: float) -> np.ndarray:
-    """Triangles (k - 2, 3) of indices into a simple counter-clockwise 2-D polygon, by ear clipping."""
-    idx = list(range(len(q)))
+def _ear_clip(q: np.ndarray, order: Sequence[int], tol: float, forbidden: set[frozenset]) -> np.ndarray:
+    """Triangles (k - 2, 3) of positions in q, ear-clipping the simple polygon q[order] (counter-clockwise).
+
+    The scan goes on from the last ear, so the cap's chords spread across the hole. An ear whose
+    closing diagonal is in `forbidden` (an edge the mesh already has) is skipped: it would
+    repeat a surface triangle instead of capping.
+    """
+    idx = list(order)
     tris = []
     i = 0
     while len(idx) > 3:
@@ -485,7 +490,7 @@ def _ear_clip(q: np.ndarray, tol: float) -> np.ndarray:
         for _ in range(n):
             ia, ib, ic = idx[(i - 1) % n], idx[i % n], idx[(i + 1) % n]
             a, b, c = q[ia], q[ib], q[ic]
-            if _cross2(b - a, c - a) > tol:  # convex corner
+            if _cross2(b - a, c - a) > tol and frozenset((ia, ic)) not in forbidden:  # convex, new diagonal
                 rest = q[[v for v in idx if v not in (ia, ib, ic)]]
                 inside = ((_cross2(b - a, rest - a) >= -tol) & (_cross2(c - b, rest - b) >= -tol)
                           & (_cross2(a - c, rest - c) >= -tol))
@@ -496,9 +501,34 @@ def _ear_clip(q: np.ndarray, tol: float) -> np.ndarray:
                     break
             i = (i + 1) % n
         else:
-            raise MeshValidationError("ear clipping found no ear (the boundary is degenerate in its plane)")
+            raise MeshValidationError(f"ear clipping of its open boundary found no ear with {n} of its vertices "
+                                      "left (the boundary is degenerate in its plane, or the surface already joins "
+                                      "its vertices across the hole)")
+    if any(frozenset(e) in forbidden for e in ((idx[0], idx[1]), (idx[1], idx[2]), (idx[2], idx[0]))):
+        raise MeshValidationError("the last cap triangle of its open boundary would repeat a surface triangle")
     tris.append(tuple(idx))
     return np.asarray(tris, dtype=np.int64)
+
+
+def trim_boundary_teeth(faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """Remove, repeatedly, the triangles with two or three edges on an open boundary; returns (faces, removed).
+
+    A cut along the triangles leaves such teeth along the boundary; their third edge joins
+    two boundary vertices across the hole, which no cap may repeat, and they make the boundary
+    zigzag. Taking them away makes the hole one triangle bigger each and the boundary smoother.
+    """
+    faces = np.asarray(faces)
+    removed = 0
+    while len(faces):
+        directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+        _, inv, counts = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True, return_counts=True)
+        on_boundary = (counts[inv.reshape(-1)] == 1).reshape(3, -1).sum(axis=0)
+        teeth = on_boundary >= 2
+        if not teeth.any():
+            break
+        faces = faces[~teeth]
+        removed += int(teeth.sum())
+    return faces, removed
 
 
 def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -508,12 +538,19 @@ def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
     centroid (as a roughly round basal ring is), the cap is a fan from that centroid, put back on
     the plane; otherwise (a crescent, a kinked ring) the projected loop is ear-clipped. Either
     way the cap's projection is a triangulation of the loop, so the cap cannot intersect itself.
-    Raises MeshValidationError when a loop's projection is not a simple polygon.
+    Triangles jutting into a hole are removed first (`trim_boundary_teeth`). Raises
+    MeshValidationError when a loop's projection is not a simple polygon.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
+    faces, _ = trim_boundary_teeth(faces)
     loops = meshcheck.boundary_loops(faces)
     vs, fs = [vertices], [faces]
     nv = len(vertices)
+    on_ring = np.zeros(len(vertices), dtype=bool)
+    for loop in loops:
+        on_ring[loop] = True
+    edges = meshcheck.unique_edges(faces)
+    edges = edges[on_ring[edges].all(axis=1)]  # mesh edges between boundary vertices
     for loop in loops:
         ring = np.asarray(loop, dtype=np.int64)
         origin, q, axes = _ring_plane(vertices[ring])
@@ -530,8 +567,12 @@ def cap_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.n
         if not _is_simple(q):
             raise MeshValidationError(f"its open boundary of {len(ring)} vertices crosses itself when seen along "
                                       "its mean direction, so no flat cap fits it")
-        order = np.arange(len(ring)) if orient > 0 else np.arange(len(ring))[::-1]
-        tri = order[_ear_clip(q[order], tol)]  # counter-clockwise in the plane
+        pos = {int(g): i for i, g in enumerate(ring)}
+        forbidden = {frozenset((pos[int(a)], pos[int(b)])) for a, b in edges
+                     if int(a) in pos and int(b) in pos}
+        forbidden -= {frozenset((i, (i + 1) % len(ring))) for i in range(len(ring))}  # the boundary itself
+        order = range(len(ring)) if orient > 0 else range(len(ring) - 1, -1, -1)
+        tri = _ear_clip(q, order, tol, forbidden)  # counter-clockwise in the plane
         tri = tri[:, ::-1] if orient > 0 else tri  # against the loop's direction
         fs.append(ring[tri])
     return np.concatenate(vs), np.concatenate(fs), len(loops)
@@ -667,6 +708,9 @@ def _prepare_surface(where: str, v: np.ndarray, f: np.ndarray, repair: bool) -> 
         tm = trimesh.Trimesh(v, f, process=False)
         trimesh.repair.fix_winding(tm)
         v, f = np.asarray(tm.vertices), np.asarray(tm.faces)
+        f, teeth = trim_boundary_teeth(f)
+        if teeth:
+            fixes.append(f"removed {teeth} triangles jutting into the hole(s)")
         crossing = meshcheck.self_intersections(v, f)
         if len(crossing):  # checked before capping, so that only the input's own crossings are blamed on it
             raise MeshValidationError(f"{where} intersects itself ({_self_intersection_text(v, crossing)}), "
