@@ -1,4 +1,5 @@
-"""Reference rows that know the ground truth: `oracle` (calibrated by construction) and `overconfident`.
+"""Reference rows that know the ground truth: `oracle` (calibrated by construction), `overconfident`
+and `error-oracle` (perfect uncertainty localisation).
 
 They show readers what good and bad calibration look like in every table, and they exercise the
 scoring pipeline end to end. Neither reconstructs anything: their mesh is the ground-truth mesh.
@@ -8,7 +9,9 @@ predictive mean m = f* + e, and the predictive is S samples of N(m, (sigma * std
 Then f* - m = -e ~ N(0, sigma^2), so with std_factor = 1 the truth is distributed exactly like
 a predictive draw: AC(q) = q in expectation at every level (oracle). With std_factor = 1/4 the
 mean is the same but the intervals are four times too narrow: AC(q) = 2 Phi(z_{(1+q)/2} / 4) - 1
-(overconfident).
+(overconfident). The error-oracle has the same mean and the Gaussian predictive
+N(m, |m - f*|^2): its std is its own error, so it ranks the points perfectly (AUSE 0) while its
+intervals are not calibrated (the truth always lies exactly one std from the mean).
 """
 
 from __future__ import annotations
@@ -36,6 +39,13 @@ class ReferenceParams:
             raise ValueError(f"n_samples must be >= 2, got {self.n_samples}")
 
 
+def _query_rng(seed_word: int, points: np.ndarray, surface: int) -> np.random.Generator:
+    """Generator from (cell seed word, surface, hash of the query points): same query, same numbers."""
+    digest = hashlib.blake2b(np.ascontiguousarray(points).tobytes(), digest_size=16).digest()
+    words = np.frombuffer(digest, dtype=np.uint32).tolist()
+    return np.random.default_rng(np.random.SeedSequence([seed_word, surface, *words]))
+
+
 class ReferenceReconstruction(Reconstruction):
     """Predictive = samples of N(f* + e, (sigma * std_factor)^2), e ~ N(0, sigma^2) per point.
 
@@ -52,13 +62,8 @@ class ReferenceReconstruction(Reconstruction):
         self._n = int(n_samples)
         self._seed_word = int(seed_word)
 
-    def _rng(self, points: np.ndarray, surface: int) -> np.random.Generator:
-        digest = hashlib.blake2b(np.ascontiguousarray(points).tobytes(), digest_size=16).digest()
-        words = np.frombuffer(digest, dtype=np.uint32).tolist()
-        return np.random.default_rng(np.random.SeedSequence([self._seed_word, surface, *words]))
-
     def _predictive(self, points: np.ndarray, surface: int) -> Predictive:
-        rng = self._rng(points, surface)
+        rng = _query_rng(self._seed_word, points, surface)
         truth = self._truth.sdf(points, surface)
         mean = truth + self._sigma * rng.standard_normal(len(points))
         spread = self._sigma * self._factor * rng.standard_normal((self._n, len(points)))
@@ -104,3 +109,56 @@ class Overconfident(_Reference):
     """
 
     std_factor = 0.25
+
+
+@dataclass(frozen=True)
+class ErrorOracleParams:
+    """sigma_mm: the std of the mean's error (mm)."""
+
+    sigma_mm: float = 0.5
+
+    def validate(self) -> None:
+        if not self.sigma_mm > 0:
+            raise ValueError(f"sigma_mm must be > 0, got {self.sigma_mm}")
+
+
+class ErrorOracleReconstruction(Reconstruction):
+    """Predictive = N(m, |m - f*|^2) with m = f* + e, e ~ N(0, sigma^2) per point (the oracle's mean)."""
+
+    def __init__(self, truth, sigma_mm: float, seed_word: int):
+        super().__init__(covers=tuple(range(len(SURFACES))), diagnostics={"sigma_mm": sigma_mm})
+        self._truth = truth
+        self._sigma = float(sigma_mm)
+        self._seed_word = int(seed_word)
+
+    def _predictive(self, points: np.ndarray, surface: int) -> Predictive:
+        rng = _query_rng(self._seed_word, points, surface)
+        truth = self._truth.sdf(points, surface)
+        mean = truth + self._sigma * rng.standard_normal(len(points))  # the oracle's first draw: same mean
+        return Predictive(mean=mean, std=np.abs(mean - truth))
+
+    def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """The ground-truth mesh itself (`resolution` does not apply)."""
+        v, f = self._truth.mesh(surface)
+        return v.copy(), f.copy()
+
+
+@method("error-oracle")
+class ErrorOracle(Method):
+    """Perfect localisation: the oracle's mean with std = its true |error| at every point.
+
+    Ranks the points by error exactly (AUSE 0, Spearman 1) but is not calibrated: the truth lies
+    exactly one std from the mean, so AC(q) = 0 for q <= 0.65, 1 for q >= 0.70, ECE = 0.28.
+    Needs the ground truth (reference row). Returns all four surfaces; mesh = ground-truth mesh.
+    Params: sigma_mm (0.5). Cost: one exact SDF query per predictive call.
+    """
+
+    Params = ErrorOracleParams
+    needs = frozenset({"truth"})
+    reference = True
+    version = "1"
+
+    def fit(self, observation: Observation, context: Context) -> Reconstruction:
+        self.check(observation, context)
+        seed_word = int(context.rng().integers(2**63))
+        return ErrorOracleReconstruction(context.truth, self.params.sigma_mm, seed_word)
