@@ -8,6 +8,7 @@ are loaded automatically. Logs go to stderr, results to the store and to files.
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 from pathlib import Path
@@ -33,6 +34,7 @@ def _discover(args: argparse.Namespace):
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    _log(f"loading {args.kind}...")  # the imports below take seconds: say so at once
     if args.kind == "suites":
         from shapeuq.runners.suite import SUITES_DIR, suite_names, tomllib
 
@@ -107,8 +109,22 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+EXPORT_BASE = ("key", "experiment", "method", "shape", "scenario", "repetition", "status", "runtime_s")
+EXPORT_REASONS = ("error", "metric_errors")
+
+
+def _export_value(val):
+    """A parameter value as one cell: scalars as they are, lists/tables as JSON text."""
+    return val if val is None or isinstance(val, (bool, int, float, str)) else json.dumps(val, sort_keys=True)
+
+
 def export_frame(results: str, suite: str | None = None):
-    """One row per cell: experiment, method, shape, scenario, repetition, status, runtime_s, metrics..."""
+    """One row per cell: key, experiment, method, shape, scenario, repetition, status, runtime_s,
+    `param.<name>` (method) and `scenario.<name>` parameters, metrics, then error and metric_errors.
+
+    Every column appears once: a metric named like another column is refused (ValueError),
+    unless it only repeats that column's value in every row (it is then left out).
+    """
     import pandas as pd
 
     from shapeuq.runners.store import Store
@@ -119,13 +135,43 @@ def export_frame(results: str, suite: str | None = None):
                              f"it holds {', '.join(store.suites()) or 'no suite yet'}")
         rows = store.rows(suite=suite)
         order = [c["name"] for c in store.columns()]
+    params = list(dict.fromkeys(f"param.{k}" for r in rows for k in r["params"]))
+    scen = list(dict.fromkeys(f"scenario.{k}" for r in rows for k in r["scenario_params"]))
+    fixed = [*EXPORT_BASE, *params, *scen, *EXPORT_REASONS]
     seen = {k for r in rows for k in r["metrics"]}
+    repeats = {c for c in seen & set(EXPORT_BASE)
+               if all(c not in r["metrics"] or r["metrics"][c] == r[c] for r in rows)}
+    clash = sorted((seen & set(fixed)) - repeats)
+    if clash:
+        raise ValueError(f"metric column(s) {', '.join(clash)} have the name of an export column; "
+                         "rename them in the metric's MetricSpec so that every column appears once")
+    seen -= repeats
     metric_cols = [c for c in order if c in seen] + sorted(seen - set(order))
-    base = ["experiment", "method", "shape", "scenario", "repetition", "status", "runtime_s"]
-    records = [{"experiment": r["experiment"], "method": r["method_label"], "shape": r["shape"],
-                "scenario": r["scenario_label"], "repetition": r["repetition"], "status": r["status"],
-                "runtime_s": r["runtime_s"], **{c: r["metrics"].get(c) for c in metric_cols}} for r in rows]
-    return pd.DataFrame.from_records(records, columns=base + metric_cols)
+    records = []
+    for r in rows:
+        errors = {k[len("metric_error."):]: v for k, v in r["diagnostics"].items() if k.startswith("metric_error.")}
+        records.append({
+            "key": r["key"], "experiment": r["experiment"], "method": r["method_label"], "shape": r["shape"],
+            "scenario": r["scenario_label"], "repetition": r["repetition"], "status": r["status"],
+            "runtime_s": r["runtime_s"],
+            **{f"param.{k}": _export_value(v) for k, v in r["params"].items()},
+            **{f"scenario.{k}": _export_value(v) for k, v in r["scenario_params"].items()},
+            **{c: r["metrics"].get(c) for c in metric_cols},
+            "error": r["error"],
+            "metric_errors": "; ".join(f"{k}: {v}" for k, v in sorted(errors.items())) or None,
+        })
+    columns = [*EXPORT_BASE, *params, *scen, *metric_cols, *EXPORT_REASONS]
+    dup = sorted({c for c in columns if columns.count(c) > 1})
+    if dup:
+        raise ValueError(f"export columns {', '.join(dup)} appear twice; every column must be unique")
+    for col in params + scen:  # one type per column (Parquet): mixed kinds become their JSON text
+        kinds = {"number" if isinstance(r.get(col), (int, float)) and not isinstance(r.get(col), bool)
+                 else type(r.get(col)).__name__ for r in records if r.get(col) is not None}
+        if len(kinds) > 1:
+            for r in records:
+                if r.get(col) is not None:
+                    r[col] = json.dumps(r[col])
+    return pd.DataFrame.from_records(records, columns=columns)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -189,6 +235,16 @@ def positive_int(text: str) -> int:
     return val
 
 
+def package_version() -> str:
+    """The installed distribution's version (importlib.metadata), or a note that it is not installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("shapeuq")
+    except PackageNotFoundError:
+        return "(not installed; run `pip install -e .`)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--plugin", action="append", metavar="MODULE",
@@ -199,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="shapeuq", description="Benchmark suite for uncertainty "
                                      "quantification in cardiac shape reconstruction.")
+    parser.add_argument("--version", action="version", version=f"shapeuq {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("list", parents=[common], help="list registered methods, datasets, ... or suites",
@@ -224,8 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_status)
 
     p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
-                       description="Export one row per cell: experiment, method, shape, scenario, repetition, "
-                                   "status, runtime_s, then one column per metric.")
+                       description="Export one row per cell: key, experiment, method, shape, scenario, "
+                                   "repetition, status, runtime_s, param.NAME (method parameters), scenario.NAME "
+                                   "(scenario parameters), one column per metric, then error and metric_errors.")
     p.add_argument("--format", choices=("csv", "parquet"), required=True)
     p.add_argument("--out", metavar="FILE", help="output file (default: DIR/cells.FORMAT)")
     p.add_argument("--suite", help="only this suite")

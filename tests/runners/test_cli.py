@@ -61,8 +61,9 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
         out = tmp_path / f"cells.{fmt}"
         assert main(["export", "--results", str(results), "--format", fmt, "--out", str(out)]) == 0
         frame = pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
-        assert list(frame.columns) == ["experiment", "method", "shape", "scenario", "repetition", "status",
-                                       "runtime_s", "toy_abs", "toy_std"]
+        assert list(frame.columns) == ["key", "experiment", "method", "shape", "scenario", "repetition", "status",
+                                       "runtime_s", "param.inflate", "param.jitter", "param.sleep_s",
+                                       "scenario.n", "scenario.sigma", "toy_abs", "toy_std", "error", "metric_errors"]
         assert len(frame) == 8 and set(frame["status"]) == {"ok", "failed"}
     # the leaderboard value is the mean over the method's ok cells
     mean = frame[(frame["method"] == "sphere-fit") & (frame["status"] == "ok")]["toy_abs"].mean()
@@ -157,3 +158,87 @@ def test_version_bump_and_export_refusals(discovered, tmp_path, monkeypatch, cap
     Store(tmp_path / "empty").close()
     assert main(["export", "--format", "csv", "--out", str(out), "--results", str(tmp_path / "empty")]) == 2
     assert "no cells to export" in capsys.readouterr().err and out.read_text() == before
+
+
+COST_PLUGIN = '''
+from shapeuq.runners.experiments import Experiment, register
+
+register(Experiment("toycost", "toy cells scored by the built-in cost metric", metrics=("toy-error", "cost")))
+'''
+
+
+def test_export_has_unique_columns_parameters_keys_and_reasons(discovered, tmp_path, monkeypatch):
+    """A run scored by the real `cost` metric exports each column once, in CSV and Parquet alike."""
+    (tmp_path / "shapeuq_costplugin.py").write_text(COST_PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    suite = tmp_path / "costrun.toml"
+    suite.write_text('name = "costrun"\nseed = 3\n[defaults]\ntimeout_s = 20\nrepetitions = 1\ndataset = "toy"\n'
+                     'shapes = "test"\n[experiments.toycost]\n'
+                     '[[experiments.toycost.methods]]\nmethod = "toy-mean"\nsweep = { jitter = [0.0, 1.0] }\n'
+                     '[[experiments.toycost.methods]]\nmethod = "toy-raise"\n'
+                     '[[experiments.toycost.methods]]\nmethod = "toy-normals"\n'
+                     '[[experiments.toycost.scenarios]]\nscenario = "toy-points"\nparams = { n = 7 }\n')
+    results = tmp_path / "results"
+    plugins = ["--plugin", "shapeuq_testplugin", "--plugin", "shapeuq_costplugin"]
+    assert main(["run", str(suite), "--jobs", "2", "--quiet", "--results", str(results), *plugins]) == 0
+    frames = {}
+    for fmt in ("csv", "parquet"):
+        out = tmp_path / f"cells.{fmt}"
+        assert main(["export", "--results", str(results), "--format", fmt, "--out", str(out)]) == 0
+        frames[fmt] = frame = pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
+        cols = list(frame.columns)
+        assert len(cols) == len(set(cols)), cols  # pandas renames a repeated CSV column to runtime_s.1
+        assert cols[:8] == ["key", "experiment", "method", "shape", "scenario", "repetition", "status", "runtime_s"]
+        assert {"param.jitter", "param.sleep_s", "scenario.n", "scenario.sigma",
+                "peak_rss_mb", "toy_abs", "error", "metric_errors"} <= set(cols)
+        assert not any(c.startswith("runtime_s") for c in cols[8:])
+        assert len(frame) == 8 and frame["key"].is_unique  # 4 methods x 2 test shapes
+        ok = frame[frame["status"] == "ok"]
+        assert len(ok) == 4 and ok["runtime_s"].notna().all() and (ok["peak_rss_mb"] > 0).all()
+        assert sorted(ok["param.jitter"].unique()) == [0.0, 1.0] and (frame["scenario.n"] == 7).all()
+        assert (frame["scenario.sigma"] == 0.5).all()
+        failed = frame[frame["method"] == "toy-raise"]
+        assert (failed["status"] == "failed").all() and failed["error"].str.contains("toy-raise always fails").all()
+        skipped = frame[frame["method"] == "toy-normals"]
+        assert (skipped["status"] == "skipped").all() and skipped["error"].str.contains("normal").all()
+        assert ok["error"].isna().all()
+    assert list(frames["csv"].columns) == list(frames["parquet"].columns)
+    assert frames["csv"]["key"].tolist() == frames["parquet"]["key"].tolist()
+
+
+def test_export_refuses_a_metric_named_like_an_export_column(discovered, tmp_path):
+    from shapeuq.runners.cli import export_frame
+    from shapeuq.runners.store import Store
+    from shapeuq.runners.suite import Cell
+
+    cell = Cell(suite="t", experiment="toy", method="m", method_label="m", params={"jitter": 1.0}, method_version="1",
+                dataset="d", shape="s0", scenario="sc", scenario_label="sc", scenario_params={"n": 3},
+                repetition=0, seed=0, atlas="tiny", timeout_s=10, metrics=(), metric_options={}, modules=(),
+                reference=False).with_key()
+    with Store(tmp_path) as store:
+        store.write(cell, {"status": "ok", "metrics": {"runtime_s": 2.0, "status": 1.0}, "diagnostics": {},
+                           "artifacts": {}, "runtime_s": 2.0, "error": None, "versions": {}})
+        store.plan("t", [cell], [("runtime_s", "s", "lower", "", "cost", 0)])
+    with pytest.raises(ValueError, match="metric column.s. status have the name of an export column"):
+        export_frame(str(tmp_path))
+    with Store(tmp_path) as store:  # a metric that only repeats the harness's runtime_s is left out
+        store.write(cell, {"status": "ok", "metrics": {"runtime_s": 2.0, "m": 1.0}, "diagnostics": {},
+                           "artifacts": {}, "runtime_s": 2.0, "error": None, "versions": {}})
+    frame = export_frame(str(tmp_path))
+    assert list(frame.columns) == ["key", "experiment", "method", "shape", "scenario", "repetition", "status",
+                                   "runtime_s", "param.jitter", "scenario.n", "m", "error", "metric_errors"]
+    with Store(tmp_path) as store:  # one that differs from it is refused
+        store.write(cell, {"status": "ok", "metrics": {"runtime_s": 3.0}, "diagnostics": {},
+                           "artifacts": {}, "runtime_s": 2.0, "error": None, "versions": {}})
+    with pytest.raises(ValueError, match="runtime_s have the name of an export column"):
+        export_frame(str(tmp_path))
+
+
+def test_version_and_first_line_of_list(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"shapeuq {version('shapeuq')}"
+    assert main(["list", "suites"]) == 0
+    assert capsys.readouterr().err.splitlines()[0] == "loading suites..."
