@@ -134,7 +134,7 @@ class ErrorOracleReconstruction(Reconstruction):
     def _predictive(self, points: np.ndarray, surface: int) -> Predictive:
         rng = _query_rng(self._seed_word, points, surface)
         truth = self._truth.sdf(points, surface)
-        mean = truth + self._sigma * rng.standard_normal(len(points))  # the oracle's first draw: same mean
+        mean = truth + self._sigma * rng.standard_normal(len(points))  # drawn as the oracle draws its mean
         return Predictive(mean=mean, std=np.abs(mean - truth))
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
