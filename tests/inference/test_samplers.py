@@ -160,9 +160,9 @@ def test_pyro_and_numpyro_agree_in_distribution(linear_atlas, make_obs):
 
 
 def test_compilation_cache_is_locked_and_bounded(tmp_path):
-    """The persistent XLA cache is on, with a size limit: the limit is what makes JAX lock the cache
-    (without it two workers could read an entry while it is written, and crash). A given path (the
-    benchmarks' fresh cache) replaces the default; a later plain call (a fit) keeps it."""
+    """The persistent XLA cache is on, with a size limit (which bounds it on disk and makes JAX lock
+    it around reads and writes). A given path (the benchmarks' fresh cache) replaces the default; a
+    later plain call (a fit) keeps it."""
     import jax
 
     from shapeuq.methods.mcmc_numpyro import enable_compilation_cache
