@@ -199,6 +199,17 @@ def cmd_publish(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    """Render a dataset heart by id, or a heart from mesh files (four surfaces, or one labelled file)."""
+    import os
+
+    # a mesh file: an existing path, a name with an extension, or SURFACE=PATH; a dataset id is none of these
+    is_file = [os.path.exists(a) or "=" in a or bool(os.path.splitext(a)[1]) for a in args.id]
+    if any(is_file) and not all(is_file) or (len(args.id) > 1 and not any(is_file)):
+        raise ValueError(f"show shape: give one shape id (e.g. test-0) or mesh files, not {' '.join(args.id)}")
+    if not any(is_file) and (args.labels or args.label_key or args.repair or args.units != "mm"):
+        raise ValueError("show shape: --labels, --label-key, --units and --repair are for mesh files")
+    _log(f"loading {'the mesh file(s)' if any(is_file) else 'the ' + args.dataset + ' dataset'} and the "
+         "renderer...")  # the imports below take seconds
     import numpy as np
 
     from shapeuq.core import registry as core
@@ -206,7 +217,30 @@ def cmd_show(args: argparse.Namespace) -> int:
     from shapeuq.runners.suite import tomllib
 
     _discover(args)
-    shape = core.DATASETS.get(args.dataset).load(args.id)
+    if any(is_file):
+        from shapeuq.core.types import SURFACES
+        from shapeuq.datasets.meshes import load_heart
+
+        files = args.id
+        named = [a.partition("=") for a in args.id]
+        if all(sep and name in SURFACES for name, sep, _ in named):
+            files = {name: path for name, _, path in named}
+        elif any(sep for _, sep, _ in named):
+            raise ValueError(f"show shape: write mesh files as PATH or SURFACE=PATH with SURFACE one of "
+                             f"{', '.join(SURFACES)}, all the same way; got {' '.join(args.id)}")
+        labels = {}
+        for item in filter(None, (args.labels or "").split(",")):
+            name, sep, value = item.strip().partition("=")
+            try:
+                labels[name] = [int(v) for v in value.split("+")]
+            except ValueError:
+                sep = ""
+            if not sep or name not in SURFACES:
+                raise ValueError(f"--labels {args.labels!r}: write SURFACE=VALUE[+VALUE],... with SURFACE one of "
+                                 f"{', '.join(SURFACES)}, e.g. lv_endo=1,lv_epi=1+2,rv_endo=3,rv_epi=3+4")
+        shape = load_heart(files, labels or None, args.label_key, units=args.units, repair=args.repair)
+    else:
+        shape = core.DATASETS.get(args.dataset).load(args.id[0])
     observation = None
     if args.scenario:
         params = {}
@@ -299,9 +333,19 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Render the four surfaces of a heart: a 3D view, a long-axis and a short-axis "
                                    "cut; optionally with the points of an observation scenario.")
     p.add_argument("what", choices=("shape",), help="what to show")
-    p.add_argument("id", help="shape id, e.g. test-0 (see `shapeuq list datasets`)")
+    p.add_argument("id", nargs="+", metavar="ID_OR_FILE",
+                   help="shape id, e.g. test-0 (see `shapeuq list datasets`), or mesh files: four surfaces in the "
+                        "order lv_endo lv_epi rv_endo rv_epi (or as SURFACE=PATH), or one labelled mesh or .npy/.npz "
+                        "label volume with --labels")
     p.add_argument("--out", required=True, metavar="FILE.png")
     p.add_argument("--dataset", default="synthetic")
+    p.add_argument("--labels", metavar="SURFACE=VALUE,...",
+                   help="labels of a single labelled file, e.g. lv_endo=1,lv_epi=2,rv_endo=3,rv_epi=4 (for a label "
+                        "volume each surface encloses VALUE+VALUE..., e.g. lv_epi=1+2)")
+    p.add_argument("--label-key", metavar="NAME", help="cell array holding the labels (when there are several)")
+    p.add_argument("--units", default="mm", choices=("mm", "cm", "m", "um"), help="units of the mesh files")
+    p.add_argument("--repair", action="store_true",
+                   help="remove degenerate faces and cap open surfaces (e.g. an open basal plane)")
     p.add_argument("--scenario", metavar="NAME", help="draw an observation of this scenario on the heart")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario parameter (repeatable; values parsed as TOML, e.g. n=300 normals='\"oracle\"')")
