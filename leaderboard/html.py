@@ -39,8 +39,8 @@ td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;f
 .findings li{margin:.2rem 0}
 tr.reference td{color:#5b6275;font-style:italic}
 .notes{font-size:.8rem;color:#4a5163}.prov{font-size:.8rem;background:#f6f7fa;padding:.6rem;border-radius:4px}
-img{max-width:100%;border:1px solid #e4e6ee;margin:.4rem 0}
-.figs{display:flex;flex-wrap:wrap;gap:.6rem}.figs img{max-width:48%}
+img{max-width:100%;height:auto;border:1px solid #e4e6ee;margin:.4rem 0}
+.figs{display:flex;flex-wrap:wrap;gap:.6rem;align-items:flex-start}.figs img{max-width:48%;height:auto}
 """
 
 _SCRIPT = """

@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+from PIL import Image
+
 from shapeuq.leaderboard.html import Section, render_html
 
 
@@ -12,8 +14,13 @@ def _page(tmp_path: Path) -> Path:
                   notes=["ECE: eq. (13)"], anchor="samplers")
     sec2 = Section(title="cost", headers=["method", "runtime [s] ↓"], rows=[["a", "3"], ["b", "1"]],
                    sort_keys=[["a", 3.0], ["b", 1.0]])
+    figures = []
+    for name, size in (("wide", (900, 300)), ("tall", (300, 700)), ("square", (400, 400))):
+        figures.append(tmp_path / f"{name}.png")
+        Image.new("RGB", size, (200, 60, 60)).save(figures[-1])
+    sec3 = Section(title="figures", headers=["x"], rows=[["1"]], figures=figures)
     out = tmp_path / "index.html"
-    out.write_text(render_html("shapeuq leaderboard", [sec, sec2], ["suite: test", "git revision: abc"]))
+    out.write_text(render_html("shapeuq leaderboard", [sec, sec2, sec3], ["suite: test", "git revision: abc"]))
     return out
 
 
@@ -40,3 +47,17 @@ def test_sorting_in_headless_chromium(tmp_path, browser_page):
     assert all(u.startswith("file://") for u in requests), requests
     page.screenshot(path=str(tmp_path / "leaderboard.png"), full_page=True)
     assert (tmp_path / "leaderboard.png").stat().st_size > 1000
+
+
+def test_figures_keep_their_aspect_ratio_in_headless_chromium(tmp_path, browser_page):
+    page = browser_page
+    for width in (1300, 700):  # side by side, and narrow enough that the figures shrink
+        page.set_viewport_size({"width": width, "height": 900})
+        page.goto(_page(tmp_path).as_uri())
+        page.wait_for_function("Array.from(document.images).every(i => i.complete && i.naturalWidth > 0)")
+        sizes = page.eval_on_selector_all("img", "imgs => imgs.map(i => [i.alt, i.naturalWidth, i.naturalHeight, "
+                                                 "i.clientWidth, i.clientHeight])")
+        assert sorted(s[0] for s in sizes) == ["square", "tall", "wide"]
+        for alt, nw, nh, cw, ch in sizes:
+            assert cw > 0 and ch > 0, (alt, cw, ch)
+            assert abs((cw / ch) / (nw / nh) - 1) < 0.02, f"{alt}: natural {nw}x{nh}, shown {cw}x{ch} at width {width}"
