@@ -234,7 +234,7 @@ def test_export_refuses_a_metric_named_like_an_export_column(discovered, tmp_pat
         export_frame(str(tmp_path))
 
 
-def test_version_and_first_line_of_list(capsys):
+def test_version_and_first_line_of_list_and_show(tmp_path, capsys):
     from importlib.metadata import version
 
     with pytest.raises(SystemExit) as exit_:
@@ -242,3 +242,6 @@ def test_version_and_first_line_of_list(capsys):
     assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"shapeuq {version('shapeuq')}"
     assert main(["list", "suites"]) == 0
     assert capsys.readouterr().err.splitlines()[0] == "loading suites..."
+    assert main(["show", "shape", "test-0", "--dataset", "no-such-set", "--out", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "loading the no-such-set dataset and the renderer..." and "no-such-set" in err[-1]
