@@ -44,10 +44,10 @@ def enable_compilation_cache(path: str | None = None) -> None:
     another (as a persistent worker does): every fit added about 1,800 mappings (/proc/self/maps
     lines) that were never released, 3.5k after the first fit and 63k after 34; at about the 36th,
     near the kernel's vm.max_map_count (65,530), XLA failed with "LLVM compilation error: Cannot
-    allocate memory" and its error path segfaulted. The growth came from NumPyro's MCMC compiling its
-    sampling loop anew on every run; `run_numpyro` now compiles its own programs once per size
-    (`reuse`; 0 mappings per refit), and the runner replaces a worker past half the limit
-    (`runners.worker.recycle_limit`).
+    allocate memory" and its error path segfaulted. The growth came from NumPyro's MCMC, which
+    compiled its sampling loop anew on every run and kept every compiled program; `run_numpyro` runs
+    its own programs (0 mappings per refit, `benchmarks/repro_worker_maps.py`), and the runner
+    replaces a worker past half the limit (`runners.worker.recycle_limit`).
     """
     import jax
 
@@ -78,10 +78,10 @@ def run_numpyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", war
 
     `reuse`: a hashable key that determines `potential` up to `data` (e.g. atlas, likelihood settings
     and the number of points). Then the compiled programs of an earlier call with the same key,
-    settings and data shapes run again (the last SAMPLER_CACHE_SIZE are kept) instead of new ones,
-    which would be traced and compiled (or loaded from the disk cache) anew and add memory mappings
-    to the process. Only with `data` and without a given `inverse_mass_matrix` (a compile-time
-    constant of the kernel, different for every warm-started fit).
+    settings and data shapes run again (the last SAMPLER_CACHE_SIZE are kept) instead of new ones
+    being traced and compiled (or loaded from the disk cache): a refit skips that work. Only with
+    `data` and without a given `inverse_mass_matrix` (a compile-time constant of the kernel,
+    different for every warm-started fit).
     """
     import jax
     import jax.numpy as jnp
@@ -160,9 +160,11 @@ def _chain_programs(kernel: Any, warmup: int, samples: int, chains: int, chain_m
     batched): one chain's warm-up and sampling as two jitted NumPyro kernel loops.
 
     Built here rather than by `numpyro.infer.MCMC`, whose `run` wraps its loop in a new jitted
-    function on every call, so every fit traced and compiled (or loaded from the disk cache) about
-    four programs again and kept them, 1,630 memory mappings per fit with 2 chains (measured by
-    benchmarks/repro_worker_maps.py); these programs compile once per kernel and data shapes.
+    function on every call, so every fit traced and compiled (or loaded from the disk cache) its
+    programs again (four with 2 chains) and kept them alive: 1,630 memory mappings per fit, measured
+    by benchmarks/repro_worker_maps.py. These compile once per kernel and data shapes and are freed
+    with their last reference (measured: 0 mappings per fit when reused, and also for the
+    warm-started sampler, which builds new ones every fit).
     Warm-up adapts step size and mass matrix as MCMC's does (the kernel adapts while its iteration
     counter is below `warmup`). "vectorized" vmaps the chain, "parallel" pmaps it when there are
     enough XLA devices (else it runs sequentially, as NumPyro does).
