@@ -175,9 +175,9 @@ def test_dask_retries_a_dead_workers_cell_and_recycles(faults, tmp_path):
 
 
 def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(faults, tmp_path, capsys):
-    path = toy_suite(tmp_path, [entry("sleepy", sleep_s=0.2, jitter=1.0)], reps=4, shapes='"all"')
+    path = toy_suite(tmp_path, [entry("sleepy", sleep_s=0.2, jitter=1.0)], reps=8)
     cells = load_suite(str(path)).cells
-    n_cells = 4 * 4
+    n_cells = 2 * 8
     root = tmp_path / "res"
     proc = runner(root, str(path), "--jobs", "2", plugin=PLUGIN)
     wait_rows(root, 3, proc)
