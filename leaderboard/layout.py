@@ -17,7 +17,8 @@ CALIBRATION_NOTE = ("AC/ECE: the paper's eq. (12)-(13) over 20 levels q = 0.05..
                     "sharpness90: mean width of the central 90% interval. A point estimate (MAP) has zero "
                     "spread, so its ECE is large by construction: it scores geometry, not calibration.")
 REFERENCE_NOTE = ("Rows marked (reference) know the ground truth: `oracle` is calibrated by construction, "
-                  "`overconfident` has the same mean and a std divided by 4.")
+                  "`overconfident` has the same mean and a std divided by 4, `error-oracle`'s std is its own "
+                  "true error (AUSE 0, Spearman 1 by construction, yet not calibrated).")
 CI_NOTE = "Cells: mean [95% percentile-bootstrap interval] over hearts and repetitions; n = cells with status ok."
 
 

@@ -1,7 +1,7 @@
 """Metrics: pure functions of Shape, Observation and Reconstruction (never of a method).
 
-`geometry` (Chamfer, Hausdorff, HD95, |SDF| at nodes), `calibration` (AC, ECE, CRPS, sharpness)
-and `sampling` (bulk ESS, R-hat, ESS per cost; plus `cost`) each register their metric function
+`geometry` (Chamfer, Hausdorff, HD95, |SDF| at nodes), `calibration` (AC, ECE, CRPS, sharpness),
+`localisation` (sparsification AUSE, Spearman of std and |error|) and `sampling` (bulk ESS, R-hat, ESS per cost; plus `cost`) each register their metric function
 when imported (the harness's discovery imports them); the math is importable from the same
 modules. Definitions: docs/metrics.md.
 """

@@ -100,14 +100,14 @@ def spsr_nodes(shape, observation, reconstruction, *, grid: int = 32, max_points
 SPARSITY = register(Experiment(
     name="sparsity",
     description="Fig. 1: NUTS from 20 l LV points in the lower l/5 of the y-range; error and std at MMSE nodes",
-    metrics=("geometry", "calibration", "node_errors", "sampling", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "node_errors": _MESH},
+    metrics=("geometry", "calibration", "localisation", "node_errors", "sampling", "cost"),
+    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL, "node_errors": _MESH},
 ))
 SAMPLERS = register(Experiment(
     name="samplers",
     description="Fig. 2: Laplace, HMC and NUTS on Pyro and NumPyro; AC over 20 levels, ECE, CRPS, sharpness",
-    metrics=("calibration", "geometry", "sampling", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL},
+    metrics=("calibration", "localisation", "geometry", "sampling", "cost"),
+    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
 ))
 COST = register(Experiment(
     name="cost",
@@ -123,12 +123,12 @@ MULTICHAMBER = register(Experiment(
 BASELINES = register(Experiment(
     name="baselines",
     description="Fig. 4: SPSR and BSSD (oracle/estimated normals) against the DeepSDF samplers",
-    metrics=("calibration", "calibration_distance", "geometry", "spsr_nodes", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "calibration_distance": _CAL},
+    metrics=("calibration", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost"),
+    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL, "calibration_distance": _CAL},
 ))
 NOISE = register(Experiment(
     name="noise",
     description="Fig. 5: 100 LV points with injected noise; zeta^2 fixed or sampled jointly (prior U(0, 10))",
-    metrics=("calibration", "geometry", "noise", "sampling", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL},
+    metrics=("calibration", "localisation", "geometry", "noise", "sampling", "cost"),
+    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
 ))

@@ -23,6 +23,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.datasets.scenarios",
     "shapeuq.metrics.geometry",
     "shapeuq.metrics.calibration",
+    "shapeuq.metrics.localisation",
     "shapeuq.metrics.sampling",
     "shapeuq.metrics.certainty",
     "shapeuq.methods.references",

@@ -40,7 +40,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 SUITES_DIR = Path(__file__).parent / "suites"
-SPLITS = ("train", "test", "all")
+SPLITS = ("train", "test", "all")  # a dataset may declare its own with a `split_names` attribute
 TOP_KEYS = ("name", "description", "seed", "atlas", "defaults", "experiments")
 DEFAULT_KEYS = ("timeout_s", "repetitions", "dataset", "shapes")
 EXPERIMENT_KEYS = ("shapes", "repetitions", "timeout_s", "dataset", "methods", "scenarios")
@@ -345,15 +345,16 @@ def _variants(entry: dict, kind: str, check: _Checker, where: str) -> list[tuple
 
 
 def _shape_ids(dataset: Any, shapes: Any, name: str, check: _Checker, where: str) -> list[str]:
+    splits = tuple(getattr(dataset, "split_names", SPLITS))
     if isinstance(shapes, str):
-        if shapes not in SPLITS:
-            raise check.fail(where, f"unknown split {shapes!r}; give one of {', '.join(SPLITS)} or a list of shape ids")
+        if shapes not in splits:
+            raise check.fail(where, f"unknown split {shapes!r}; give one of {', '.join(splits)} or a list of shape ids")
         ids = list(dataset.ids(shapes))
         if not ids:
             raise check.fail(where, f"split {shapes!r} of dataset {name!r} is empty")
         return ids
     if not isinstance(shapes, list) or not shapes or not all(isinstance(s, str) for s in shapes):
-        raise check.fail(where, f"must be a split ({', '.join(SPLITS)}) or a non-empty list of shape ids, got {shapes!r}")
+        raise check.fail(where, f"must be a split ({', '.join(splits)}) or a non-empty list of shape ids, got {shapes!r}")
     known = list(dataset.ids("all"))
     bad = [s for s in shapes if s not in known]
     if bad:
