@@ -1,9 +1,15 @@
-"""The seeded synthetic cohort: 40 training and 4 test hearts, built once and cached on disk.
+"""The seeded synthetic cohort: healthy training, validation and test hearts and pathological
+test hearts, built once and cached on disk.
 
-Every heart is generated independently from `SeedSequence([seed, split, index])`, so one heart
-can be built without the others and the same seed always gives the same meshes. The cache
-lives under `$SHAPEUQ_CACHE` (default `~/.cache/shapeuq`) in a folder named after
-`COHORT_VERSION`; bump it whenever the generator's output changes.
+Splits: `train` (60 healthy hearts, the atlas learns them), `val` (8 healthy hearts for model
+checks that must neither train nor test), `test` (12 healthy) and `test-ood` (2 each of dilated
+cardiomyopathy, hypertrophic cardiomyopathy and RV dilation, never in training). Within each
+healthy split, sexes alternate and the size factor is stratified over its quantiles, so the
+splits follow the population without sampling luck. Every heart is generated independently from
+`SeedSequence([seed, split, index])`, so one heart can be built without the others and the same
+seed always gives the same meshes. The cache lives under `$SHAPEUQ_CACHE` (default
+`~/.cache/shapeuq`) in a folder named after `COHORT_VERSION`; bump it whenever the generator's
+output changes.
 """
 
 from __future__ import annotations
@@ -23,11 +29,20 @@ from shapeuq.core.types import SURFACES
 from shapeuq.datasets import generator
 from shapeuq.datasets.shape import Shape
 
-COHORT_VERSION = f"1-{generator.GENERATOR_VERSION}"
-N_TRAIN = 40
-N_TEST = 4
-_SPLIT_CODE = {"train": 1, "test": 2}
-_ID_RE = re.compile(r"^(train)-(\d{2})$|^(test)-(\d)$")
+COHORT_VERSION = f"5-{generator.GENERATOR_VERSION}"
+# group -> (split, kind, number of hearts); a group's ids are f"{group}-{index}"
+GROUPS: dict[str, tuple[str, str, int]] = {
+    "train": ("train", "healthy", 60),
+    "val": ("val", "healthy", 8),
+    "test": ("test", "healthy", 12),
+    "dcm": ("test-ood", "dcm", 2),
+    "hcm": ("test-ood", "hcm", 2),
+    "rv-dilated": ("test-ood", "rv-dilated", 2),
+}
+SPLITS = ("train", "val", "test", "test-ood", "all")
+_GROUP_CODE = {"train": 1, "test": 2, "val": 3, "dcm": 4, "hcm": 5, "rv-dilated": 6}
+_ID_RE = re.compile(r"^(train|val|test|dcm|hcm|rv-dilated)-(\d+)$")
+_PATHOLOGY_TRIES = 8
 
 # Defaults of the DeepSDF training samples (mm).
 NEAR_POINTS = 200_000
@@ -46,31 +61,54 @@ def _cohort_dir(seed: int) -> Path:
     return cache_dir() / f"synthetic-v{COHORT_VERSION}" / f"seed-{int(seed)}"
 
 
+def _group_ids(group: str) -> list[str]:
+    width = 2 if group == "train" else 1
+    return [f"{group}-{i:0{width}d}" for i in range(GROUPS[group][2])]
+
+
 def shape_ids(split: str = "test", seed: int = 0) -> list[str]:
-    """Ids of a split: "test" (test-0..test-3), "train" (train-00..train-39) or "all"."""
-    if split == "test":
-        return [f"test-{i}" for i in range(N_TEST)]
-    if split == "train":
-        return [f"train-{i:02d}" for i in range(N_TRAIN)]
+    """Ids of a split: "train", "val", "test" (healthy), "test-ood" (pathological) or "all"."""
     if split == "all":
-        return shape_ids("train", seed) + shape_ids("test", seed)
-    raise ValueError(f"unknown split {split!r}; choose 'train', 'test' or 'all'")
+        return [i for g in GROUPS for i in _group_ids(g)]
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
+    return [i for g, (sp, _, _) in GROUPS.items() if sp == split for i in _group_ids(g)]
 
 
 def _parse(shape_id: str) -> tuple[str, int]:
     m = _ID_RE.match(shape_id)
-    if m and int(m.group(2) or m.group(4)) >= (N_TRAIN if m.group(1) else N_TEST):
-        m = None
-    if not m:
-        raise ValueError(f"unknown synthetic shape id {shape_id!r}; ids are test-0..test-{N_TEST - 1} "
-                         f"and train-00..train-{N_TRAIN - 1:02d}")
-    split, idx = (m.group(1), m.group(2)) if m.group(1) else (m.group(3), m.group(4))
-    return split, int(idx)
+    if not m or shape_id not in _group_ids(m.group(1)):
+        ranges = ", ".join(f"{ids[0]}..{ids[-1]}" for ids in map(_group_ids, GROUPS))
+        raise ValueError(f"unknown synthetic shape id {shape_id!r}; ids are {ranges}")
+    return m.group(1), int(m.group(2))
+
+
+def kind_of(shape_id: str) -> str:
+    """The heart's kind: healthy, dcm, hcm or rv-dilated."""
+    return GROUPS[_parse(shape_id)[0]][1]
 
 
 def _seed_sequence(shape_id: str, seed: int, *salt: int) -> np.random.SeedSequence:
-    split, idx = _parse(shape_id)
-    return np.random.SeedSequence([int(seed), _SPLIT_CODE[split], idx, *salt])
+    group, idx = _parse(shape_id)
+    return np.random.SeedSequence([int(seed), _GROUP_CODE[group], idx, *salt])
+
+
+def _sex_and_size(shape_id: str, seed: int, rng: np.random.Generator) -> tuple[str, float]:
+    """Sexes alternate within a group; a healthy group's sizes are stratified over the quantiles.
+
+    Heart j of a sex gets the midpoint of quantile stratum perm[j] of that sex's size
+    distribution (perm a seeded permutation of the group), so each split's size spread is the
+    population's; pathological hearts take a size near the median.
+    """
+    group, idx = _parse(shape_id)
+    sex_code = idx % 2
+    sex = generator.SEXES[sex_code]
+    if GROUPS[group][1] != "healthy":
+        return sex, generator.size_factor(sex, float(rng.uniform(0.35, 0.65)))
+    n = GROUPS[group][2]
+    count = (n - sex_code + 1) // 2
+    perm = np.random.default_rng(np.random.SeedSequence([int(seed), _GROUP_CODE[group], 999, sex_code])).permutation(count)
+    return sex, generator.size_factor(sex, (perm[idx // 2] + 0.5) / count)
 
 
 def _atomic_savez(path: Path, **arrays: Any) -> None:
@@ -86,12 +124,25 @@ def _atomic_savez(path: Path, **arrays: Any) -> None:
 
 
 def build_shape(shape_id: str, seed: int = 0) -> Shape:
-    """Generate one heart from scratch (no cache): sample parameters, mesh the four surfaces."""
+    """Generate one heart from scratch (no cache): sample parameters, mesh the four surfaces.
+
+    A pathological heart is redrawn until its measured mesh meets its kind's definition
+    (`stats.PATHOLOGY_DEFINITIONS`).
+    """
+    from shapeuq.datasets import stats
+
     rng = np.random.default_rng(_seed_sequence(shape_id, seed))
-    params = generator.sample_accepted_params(rng)
-    verts, faces, info = generator.generate_heart(params)
-    params = dict(params, **info, cohort_version=COHORT_VERSION, seed=int(seed))
-    return Shape(shape_id, verts, faces, params)
+    kind = kind_of(shape_id)
+    sex, size = _sex_and_size(shape_id, seed, rng)
+    for attempt in range(_PATHOLOGY_TRIES):
+        params = generator.sample_accepted_params(rng, kind, sex, size)
+        verts, faces, info = generator.generate_heart(params)
+        params = dict(params, **info, cohort_version=COHORT_VERSION, seed=int(seed))
+        shape = Shape(shape_id, verts, faces, params)
+        if kind == "healthy" or not stats.definition_failures(kind, stats.measure(shape)):
+            return shape
+    raise RuntimeError(f"{shape_id}: no {kind} heart met its definition in {_PATHOLOGY_TRIES} draws; "
+                       "the remodelling ranges in generator.PATHOLOGIES do not match stats.PATHOLOGY_DEFINITIONS")
 
 
 def _shape_path(shape_id: str, seed: int) -> Path:
@@ -127,13 +178,13 @@ def _build_one(args: tuple[str, int]) -> str:
     return args[0]
 
 
-def build_cohort(seed: int = 0, jobs: int = 2, progress: bool = True) -> list[str]:
-    """Build (or find in the cache) every heart of the cohort; returns the ids, train then test."""
+def build_cohort(seed: int = 0, jobs: int = 2, progress: bool = True, split: str = "all") -> list[str]:
+    """Build (or find in the cache) every heart of a split (default all); returns the ids."""
     from concurrent.futures import ProcessPoolExecutor
 
     from tqdm import tqdm
 
-    ids = shape_ids("all", seed)
+    ids = shape_ids(split, seed)
     todo = [(i, seed) for i in ids if not _shape_path(i, seed).exists()]
     bar = tqdm(total=len(ids), initial=len(ids) - len(todo), desc="cohort", disable=not progress)
     if jobs <= 1 or len(todo) <= 1:
@@ -184,7 +235,9 @@ def training_samples(shape_id: str, seed: int = 0, n_near: int = NEAR_POINTS, n_
 
 
 class SyntheticDataset:
-    """The synthetic cohort as a registered dataset: `ids(split)` and `load(shape_id)`."""
+    """The synthetic cohort as a registered dataset: `ids(split)`, `load(shape_id)`, `kind(shape_id)`."""
+
+    split_names = SPLITS
 
     version = COHORT_VERSION  # part of every cell key: a new generator recomputes the cells
 
@@ -197,5 +250,39 @@ class SyntheticDataset:
     def load(self, shape_id: str) -> Shape:
         return get_shape(shape_id, self.seed)
 
+    def kind(self, shape_id: str) -> str:
+        return kind_of(shape_id)
+
+    @property
+    def description(self) -> str:
+        """One line for `shapeuq list datasets`: what the hearts are, the splits and the kinds."""
+        parts = []
+        for split in SPLITS[:-1]:
+            groups = [(g, k, n) for g, (sp, k, n) in GROUPS.items() if sp == split]
+            kinds = ", ".join(f"{n} {k}" for _, k, n in groups)
+            parts.append(f"{split}: {kinds}")
+        return (f"synthetic biventricular hearts (LV/RV endocardium and epicardium, mm), cohort "
+                f"{COHORT_VERSION}, seed {self.seed}; " + "; ".join(parts) +
+                " (healthy hearts from a UK Biobank-like population; see docs/cohort.md)")
+
 
 SYNTHETIC = dataset("synthetic")(SyntheticDataset())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`shapeuq build-cohort [--seed S] [--jobs N] [--split SPLIT]`: build the cohort into the cache."""
+    import argparse
+    import time
+
+    ap = argparse.ArgumentParser(prog="shapeuq build-cohort", description=main.__doc__)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--split", default="all", choices=SPLITS)
+    a = ap.parse_args(argv)
+    if a.jobs < 1:
+        ap.error("--jobs must be >= 1")
+    t0 = time.monotonic()
+    ids = build_cohort(a.seed, a.jobs, split=a.split)
+    print(f"cohort {COHORT_VERSION} seed {a.seed}: {len(ids)} hearts in {_cohort_dir(a.seed)} "
+          f"({time.monotonic() - t0:.0f} s)")
+    return 0

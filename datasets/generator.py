@@ -24,49 +24,99 @@ import numpy as np
 
 from shapeuq.datasets import meshcheck
 
-GENERATOR_VERSION = "bv-4"
+GENERATOR_VERSION = "bv-5"
 GRID_MM = 0.9
 MAX_SIMPLIFY_ERROR_MM = 0.05
+KINDS = ("healthy", "dcm", "hcm", "rv-dilated")
+SEXES = ("male", "female")
 
-# Population distributions: (mean, sd, low, high) of a clipped normal, in mm or degrees.
+# Heart size relative to the pooled mean heart, per sex: (median, log-SD) of a log-normal.
+# Every length scales with it (volumes with its cube), so size is the population's dominant mode.
+# Tuned so that the measured cavity and myocardial volumes match UK Biobank (see docs/cohort.md).
+SIZE_DISTRIBUTIONS: dict[str, tuple[float, float]] = {"male": (1.10, 0.054), "female": (0.99, 0.044)}
+
+# Shape parameters of a heart of size 1: (mean, sd, low, high) of a clipped normal, in mm (lengths,
+# multiplied by the heart's size), degrees, or unitless ratios.
 PARAM_DISTRIBUTIONS: dict[str, tuple[float, float, float, float]] = {
-    "lv_radius": (25.8, 1.0, 24.0, 27.0),        # LV cavity semi-axis across the long axis
+    "lv_radius": (27.0, 0.8, 25.0, 29.0),        # LV cavity semi-axis across the long axis
     "lv_aspect": (1.0, 0.03, 0.94, 1.06),        # ratio of the two transverse cavity semi-axes
-    "lv_half_length": (67.0, 3.0, 61.0, 73.0),   # equator-to-apex cavity semi-axis
-    "lv_shape": (2.6, 0.2, 2.2, 3.0),           # superellipsoid exponent along the axis (2 = ellipsoid)
-    "lv_wall_base": (10.5, 0.8, 9.0, 12.5),       # LV wall thickness at the base
-    "lv_wall_apex": (9.0, 0.6, 8.0, 11.0),       # LV wall thickness at the apex
-    "base_height": (11.0, 1.5, 8.0, 14.0),       # basal plane height above the LV equator
+    "lv_half_length": (55.0, 2.5, 49.0, 61.0),   # equator-to-apex cavity semi-axis
+    "lv_shape": (2.6, 0.2, 2.2, 3.0),            # superellipsoid exponent along the axis (2 = ellipsoid)
+    "lv_wall_base": (6.6, 0.5, 5.6, 7.8),        # LV wall thickness at the base
+    "lv_wall_apex": (4.2, 0.4, 3.4, 5.0),        # LV wall thickness at the apex (thinner)
+    "base_height": (14.0, 1.5, 11.0, 17.0),      # basal plane height above the LV equator
     "base_tilt_deg": (10.0, 3.0, 3.0, 18.0),     # basal plane tilt from the short-axis plane
     "base_tilt_dir_deg": (0.0, 20.0, -40.0, 40.0),  # direction of the tilt around the long axis
     "rv_angle_deg": (0.0, 8.0, -15.0, 15.0),     # centre of the RV attachment around the LV
-    "rv_offset": (22.0, 1.5, 19.0, 25.0),        # RV blob centre distance from the LV axis
-    "rv_width": (33.0, 2.0, 29.0, 37.0),         # RV blob radial semi-axis
-    "rv_depth": (49.0, 3.0, 43.0, 55.0),         # RV blob circumferential semi-axis (wrap angle)
-    "rv_length": (62.0, 3.0, 55.0, 69.0),        # RV blob long-axis semi-axis
+    "rv_overlap": (13.0, 1.0, 11.0, 15.0),       # how far the RV blob centre lies inside the LV epicardium
+    "rv_width": (35.8, 1.2, 33.4, 38.2),         # RV blob radial semi-axis
+    "rv_depth": (52.5, 1.8, 48.9, 56.1),         # RV blob circumferential semi-axis (wrap angle)
+    "rv_length": (50.8, 1.6, 47.6, 54.0),        # RV blob long-axis semi-axis
     "rv_wall": (3.3, 0.5, 2.3, 4.5),             # RV free-wall thickness
     "perturbation": (0.9, 0.2, 0.5, 1.3),        # RMS amplitude of the random surface perturbations
 }
+_ANGLES_AND_RATIOS = ("lv_aspect", "lv_shape", "base_tilt_deg", "base_tilt_dir_deg", "rv_angle_deg")
+# The RV grows a little faster than the LV with heart size (its men-to-women volume ratio is 1.40
+# against the LV's 1.34 in UK Biobank): its semi-axes scale with size ** RV_SIZE_EXPONENT.
+RV_SIZE_EXPONENT = 1.07
+_RV_AXES = ("rv_width", "rv_depth", "rv_length")
 
-# Acceptance ranges (rejection sampling) checked on a coarse voxelisation before meshing.
-ACCEPT = {"lv_volume_ml": (108.0, 205.0), "rv_volume_ml": (108.0, 205.0), "lv_length_mm": (82.0, 96.0)}
+# Pathological remodelling, applied to a heart drawn from the healthy population: parameter ->
+# (low, high) of a uniform factor ("*") or of an absolute value in mm or a ratio ("=").
+PATHOLOGIES: dict[str, dict[str, tuple[str, float, float]]] = {
+    # dilated cardiomyopathy: a large, rounder LV cavity with a thin wall
+    "dcm": {"lv_radius": ("*", 1.38, 1.44), "lv_half_length": ("*", 1.04, 1.10), "lv_shape": ("=", 2.0, 2.2),
+            "lv_wall_base": ("=", 6.2, 6.8), "lv_wall_apex": ("=", 5.2, 5.8)},
+    # hypertrophic cardiomyopathy: a thick LV wall around a normal or small cavity
+    "hcm": {"lv_radius": ("*", 0.84, 0.90), "lv_wall_base": ("=", 17.0, 18.5), "lv_wall_apex": ("=", 13.0, 15.0)},
+    # RV dilation: a large RV cavity beside a normal LV
+    "rv-dilated": {"rv_width": ("*", 1.27, 1.32), "rv_depth": ("*", 1.21, 1.26), "rv_length": ("*", 1.12, 1.16)},
+}
 
+# Acceptance ranges (rejection sampling) checked on a coarse voxelisation before meshing: a safety
+# net against implausible combinations, wide enough not to truncate the healthy size distribution.
+ACCEPT = {"lv_volume_ml": (60.0, 420.0), "rv_volume_ml": (60.0, 480.0), "lv_length_mm": (65.0, 125.0)}
+
+_MIN_LV_WALL = 3.0
 _N_MODES = 10
 _SMOOTH_CAP = 3.0
 _SMOOTH_SEPTUM = 4.0
 _CAP_DOME = 0.002
 
 
-def sample_params(rng: np.random.Generator) -> dict[str, Any]:
-    """Draw one heart's shape parameters and its perturbation modes from the population."""
-    p: dict[str, Any] = {}
+def size_factor(sex: str, quantile: float) -> float:
+    """The size factor at `quantile` of the sex's log-normal size distribution."""
+    from scipy.stats import norm
+
+    median, log_sd = SIZE_DISTRIBUTIONS[sex]
+    return float(median * math.exp(log_sd * norm.ppf(quantile)))
+
+
+def sample_params(rng: np.random.Generator, kind: str = "healthy", sex: str | None = None,
+                  size: float | None = None) -> dict[str, Any]:
+    """Draw one heart's shape parameters (mm) and perturbation modes.
+
+    `sex` and `size` are drawn when not given (the cohort stratifies them over each split);
+    lengths are the size-1 parameters times `size`; a pathological `kind` then remodels the heart.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"unknown heart kind {kind!r}; choose one of {', '.join(KINDS)}")
+    sex = sex or SEXES[int(rng.integers(2))]
+    if size is None:
+        size = size_factor(sex, float(rng.uniform(0.001, 0.999)))
+    p: dict[str, Any] = {"kind": kind, "sex": sex, "size": float(size)}
     for name, (mean, sd, lo, hi) in PARAM_DISTRIBUTIONS.items():
-        p[name] = float(np.clip(rng.normal(mean, sd), lo, hi))
+        value = float(np.clip(rng.normal(mean, sd), lo, hi))
+        p[name] = value if name in _ANGLES_AND_RATIOS else value * size ** (RV_SIZE_EXPONENT if name in _RV_AXES else 1.0)
+    for name, (op, lo, hi) in PATHOLOGIES.get(kind, {}).items():
+        factor = float(rng.uniform(lo, hi))
+        p[name] = p[name] * factor if op == "*" else factor
+    p["rv_offset"] = p["lv_radius"] + p["lv_wall_base"] - p["rv_overlap"]
     modes = []
     for _ in range(4):  # lv_endo, lv_epi (extra), rv_blob, rv_epi (extra)
         d = rng.normal(size=(_N_MODES, 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        wavelength = rng.uniform(50.0, 120.0, size=_N_MODES)
+        wavelength = rng.uniform(50.0, 120.0, size=_N_MODES) * size
         k = d * (2 * math.pi / wavelength)[:, None]
         phase = rng.uniform(0, 2 * math.pi, size=_N_MODES)
         modes.append(np.concatenate([k, phase[:, None]], axis=1).tolist())
@@ -113,6 +163,10 @@ def basal_plane(p: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return normal, np.array([0.0, p["base_height"], 0.0])
 
 
+def _rv_centre_y(p: dict[str, Any]) -> float:
+    return p["base_height"] - 0.2 * p["rv_length"]
+
+
 def implicit_fields(p: dict[str, Any], x, y, z) -> list[np.ndarray]:
     """The four implicit functions (lv_endo, lv_epi, rv_endo, rv_epi) at points x, y, z (mm)."""
     a, c, pw = p["lv_radius"], p["lv_half_length"], p["lv_shape"]
@@ -123,7 +177,7 @@ def implicit_fields(p: dict[str, Any], x, y, z) -> list[np.ndarray]:
     endo = _superellipsoid(x, y, z, a, c, az, pw) + shared
     epi = (_superellipsoid(x, y, z, a + p["lv_wall_base"], c + p["lv_wall_apex"], az + p["lv_wall_base"], pw)
            + shared + _perturbation(x, y, z, modes[1], 0.4 * amp))
-    epi = np.minimum(epi, endo - 5.0)  # keep the LV wall at least 5 mm thick
+    epi = np.minimum(epi, endo - _MIN_LV_WALL)  # keep the LV wall at least _MIN_LV_WALL mm thick
     n, q = basal_plane(p)
     plane = n[0] * (x - q[0]) + n[1] * (y - q[1]) + n[2] * (z - q[2])
     # dome the cap slightly (curvature radius 1 / (2 _CAP_DOME) mm): a flat cap would let the
@@ -137,7 +191,7 @@ def implicit_fields(p: dict[str, Any], x, y, z) -> list[np.ndarray]:
     ux, uz = -math.cos(th), -math.sin(th)
     u = x * ux + z * uz - p["rv_offset"]
     v = -x * uz + z * ux
-    yc = p["base_height"] - 0.2 * p["rv_length"]
+    yc = _rv_centre_y(p)
     blob = (_superellipsoid(u, y - yc, v, p["rv_width"], p["rv_length"], p["rv_depth"], 2.0)
             + 0.8 * _perturbation(x, y, z, modes[2], amp))
     blob_epi = np.minimum(blob - p["rv_wall"] + _perturbation(x, y, z, modes[3], 0.25 * amp), blob - 1.5)
@@ -147,11 +201,12 @@ def implicit_fields(p: dict[str, Any], x, y, z) -> list[np.ndarray]:
 
 
 def _grid(p: dict[str, Any], spacing: float):
+    pad = 6.0 + 4.0 * p["perturbation"]  # the perturbation field can reach about 4.5x its RMS
     r = max(p["lv_radius"] * 1.1 + p["lv_wall_base"],
             p["rv_offset"] + p["rv_width"] + p["rv_wall"],
-            p["rv_depth"] + p["rv_wall"]) + 6.0
-    y0 = -(p["lv_half_length"] + p["lv_wall_apex"]) - 6.0
-    y1 = p["base_height"] + math.tan(math.radians(p["base_tilt_deg"])) * r + 6.0
+            p["rv_depth"] + p["rv_wall"]) + pad
+    y0 = min(-(p["lv_half_length"] + p["lv_wall_apex"]), _rv_centre_y(p) - p["rv_length"] - p["rv_wall"]) - pad
+    y1 = p["base_height"] + math.tan(math.radians(p["base_tilt_deg"])) * r + pad
     xs = np.arange(-r, r + spacing, spacing)
     ys = np.arange(y0, y1 + spacing, spacing)
     return xs, ys, xs.copy()
@@ -164,26 +219,28 @@ def _fields_on_grid(p, spacing):
 
 
 def coarse_measures(p: dict[str, Any], spacing: float = 2.0) -> dict[str, float]:
-    """Voxel estimates of cavity volumes (mL) and LV length (mm), for rejection sampling."""
+    """Voxel estimates of cavity and LV myocardial volumes (mL) and LV length (mm)."""
     (xs, ys, zs), f = _fields_on_grid(p, spacing)
     vox = spacing ** 3 / 1000.0
     inside_epi = np.nonzero((f[1] < 0).any(axis=(0, 2)))[0]
     return {
         "lv_volume_ml": float((f[0] < 0).sum() * vox),
         "rv_volume_ml": float((f[2] < 0).sum() * vox),
+        "lv_myocardium_ml": float(((f[1] < 0) & (f[0] >= 0)).sum() * vox),
         "lv_length_mm": float(ys[inside_epi[-1]] - ys[inside_epi[0]]) if len(inside_epi) else 0.0,
     }
 
 
-def sample_accepted_params(rng: np.random.Generator, max_tries: int = 200) -> dict[str, Any]:
-    """Draw parameters until the coarse volumes and length fall in the anatomical ranges `ACCEPT`."""
+def sample_accepted_params(rng: np.random.Generator, kind: str = "healthy", sex: str | None = None,
+                           size: float | None = None, max_tries: int = 200) -> dict[str, Any]:
+    """Draw parameters (see `sample_params`) until the coarse measures fall in the ranges `ACCEPT`."""
     for attempt in range(max_tries):
-        p = sample_params(rng)
+        p = sample_params(rng, kind, sex, size)
         m = coarse_measures(p)
         if all(lo <= m[k] <= hi for k, (lo, hi) in ACCEPT.items()):
             p["attempts"] = attempt + 1
             return p
-    raise RuntimeError(f"no heart within the anatomical ranges {ACCEPT} after {max_tries} draws; "
+    raise RuntimeError(f"no {kind} heart within the anatomical ranges {ACCEPT} after {max_tries} draws; "
                        "the parameter distributions in PARAM_DISTRIBUTIONS are inconsistent with them")
 
 

@@ -148,22 +148,26 @@ def render_shape(shape: Shape, out_png: str | os.PathLike, observation: Observat
     return out
 
 
-def render_gallery(shapes: Sequence[Shape], out_png: str | os.PathLike, dpi: int = 100) -> str:
-    """One column per heart: 3D view above its mid short-axis cut (for the docs)."""
+def render_gallery(shapes: Sequence[Shape], out_png: str | os.PathLike, dpi: int = 100, columns: int = 6) -> str:
+    """Hearts in rows of `columns`: each a 3D view above its mid short-axis cut (for the docs)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     n = len(shapes)
-    fig = plt.figure(figsize=(3.6 * n, 7.0))
+    cols = min(n, columns)
+    rows = -(-n // cols)
+    fig = plt.figure(figsize=(3.6 * cols, 7.0 * rows))
     for i, shape in enumerate(shapes):
+        row, col = divmod(i, cols)
         lo, hi, centre, half, r, ey = _frame(shape)
-        ax3 = fig.add_subplot(2, n, i + 1, projection="3d")
+        ax3 = fig.add_subplot(2 * rows, cols, 2 * row * cols + col + 1, projection="3d")
         _panel_3d(ax3, shape, None, centre, half)
-        ax3.set_title(shape.id, fontsize=10)
+        kind = shape.params.get("kind", "healthy")
+        ax3.set_title(shape.id if kind == "healthy" or kind in shape.id else f"{shape.id} ({kind})", fontsize=10)
         mid = _plane_origin(shape, centre, r, _mid_level(shape))
-        ax = fig.add_subplot(2, n, n + i + 1)
+        ax = fig.add_subplot(2 * rows, cols, (2 * row + 1) * cols + col + 1)
         _cut(ax, shape, mid, -r, np.cross(ey, r), half * 0.95, None, res=160,
              labels=("RV (left) to LV lateral [mm]", ""))
         ax.set_title("mid short-axis cut", fontsize=9)

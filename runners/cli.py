@@ -20,6 +20,7 @@ LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "sui
 # Commands that live with their layer: name -> (module, help); `shapeuq NAME ARGS` calls module.main(ARGS).
 EXTERNAL_COMMANDS = {
     "train-atlas": ("shapeuq.methods.deepsdf.train", "train the DeepSDF shape atlas (see --help)"),
+    "build-cohort": ("shapeuq.datasets.cohort", "build (or find in the cache) the synthetic cohort (see --help)"),
 }
 
 

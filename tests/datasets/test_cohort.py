@@ -10,16 +10,43 @@ from shapeuq.datasets import cohort
 
 
 def test_ids_and_split():
-    assert cohort.shape_ids("test") == ["test-0", "test-1", "test-2", "test-3"]
+    test = cohort.shape_ids("test")
+    assert len(test) == 12 and test[0] == "test-0" and test[-1] == "test-11"
     train = cohort.shape_ids("train")
-    assert len(train) == 40 and train[0] == "train-00" and train[-1] == "train-39"
-    assert len(cohort.shape_ids("all")) == 44
+    assert len(train) == 60 and train[0] == "train-00" and train[-1] == "train-59"
+    assert cohort.shape_ids("val") == [f"val-{i}" for i in range(8)]
+    ood = cohort.shape_ids("test-ood")
+    assert ood == ["dcm-0", "dcm-1", "hcm-0", "hcm-1", "rv-dilated-0", "rv-dilated-1"]
+    assert [cohort.kind_of(i) for i in ood] == ["dcm", "dcm", "hcm", "hcm", "rv-dilated", "rv-dilated"]
+    assert {cohort.kind_of(i) for i in train + test + cohort.shape_ids("val")} == {"healthy"}
+    everything = cohort.shape_ids("all")
+    assert len(everything) == len(set(everything)) == 60 + 8 + 12 + 6
     with pytest.raises(ValueError, match="unknown split"):
-        cohort.shape_ids("val")
-    with pytest.raises(ValueError, match="unknown synthetic shape id"):
-        cohort.get_shape("test-7")
-    with pytest.raises(ValueError, match="unknown synthetic shape id"):
-        cohort.get_shape("train-40")
+        cohort.shape_ids("validation")
+    for bad in ("test-12", "train-60", "train-5", "val-8", "dcm-2", "test-01"):
+        with pytest.raises(ValueError, match="unknown synthetic shape id"):
+            cohort.get_shape(bad)
+
+
+def test_healthy_splits_alternate_sexes_and_stratify_sizes():
+    from scipy.stats import norm
+
+    for split in ("train", "test"):
+        ids = cohort.shape_ids(split)
+        for sex_code, sex in enumerate(("male", "female")):
+            mine = ids[sex_code::2]
+            sizes = sorted(cohort._sex_and_size(i, 0, np.random.default_rng(0)) for i in mine)
+            assert {s for s, _ in sizes} == {sex}
+            median, log_sd = __import__("shapeuq.datasets.generator", fromlist=["x"]).SIZE_DISTRIBUTIONS[sex]
+            q = norm.cdf(np.log(np.array([z for _, z in sizes]) / median) / log_sd)
+            # one heart per quantile stratum: the midpoints (k + 0.5) / n, each exactly once
+            np.testing.assert_allclose(np.sort(q), (np.arange(len(mine)) + 0.5) / len(mine), atol=1e-9)
+
+
+def test_dataset_describes_itself():
+    text = DATASETS.get("synthetic").description
+    for word in ("biventricular", "train: 60 healthy", "test: 12 healthy", "2 dcm", "2 hcm", "2 rv-dilated"):
+        assert word in text
 
 
 def test_cached_heart_is_reloaded_identically(heart, private_cache):

@@ -100,9 +100,10 @@ def test_same_seed_same_heart_and_params_in_population():
     p3 = generator.sample_accepted_params(np.random.default_rng(cohort._seed_sequence("train-08", 3)))
     assert p1 == p2 and p1 != p3
     for name, (_, _, lo, hi) in generator.PARAM_DISTRIBUTIONS.items():
-        assert lo <= p1[name] <= hi
+        scale = 1.0 if name in generator._ANGLES_AND_RATIOS else p1["size"]
+        assert lo * scale <= p1[name] <= hi * scale
     assert len(generator.PARAM_DISTRIBUTIONS) >= 10
-    v1, f1, _ = generator.generate_heart(p1, spacing=2.0)
-    v2, f2, _ = generator.generate_heart(p2, spacing=2.0)
+    v1, f1, _ = generator.generate_heart(p1)
+    v2, f2, _ = generator.generate_heart(p2)
     for a, b in zip(v1 + f1, v2 + f2):
         np.testing.assert_array_equal(a, b)
