@@ -88,6 +88,11 @@ def kind_of(shape_id: str) -> str:
     return GROUPS[_parse(shape_id)[0]][1]
 
 
+def split_of(shape_id: str) -> str:
+    """The heart's split: train, val, test or test-ood."""
+    return GROUPS[_parse(shape_id)[0]][0]
+
+
 def _seed_sequence(shape_id: str, seed: int, *salt: int) -> np.random.SeedSequence:
     group, idx = _parse(shape_id)
     return np.random.SeedSequence([int(seed), _GROUP_CODE[group], idx, *salt])

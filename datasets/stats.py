@@ -105,12 +105,12 @@ def cohort_statistics(seed: int = 0) -> "pandas.DataFrame":  # noqa: F821
     """One row of `measure` per heart of the cohort, indexed by id, with its split, kind and sex."""
     import pandas as pd
 
-    from shapeuq.datasets.cohort import GROUPS, _parse, get_shape, shape_ids
+    from shapeuq.datasets.cohort import get_shape, shape_ids, split_of
 
     rows = {}
     for i in shape_ids("all", seed):
         shape = get_shape(i, seed)
-        rows[i] = dict(measure(shape), split=GROUPS[_parse(i)[0]][0], kind=shape.params["kind"],
+        rows[i] = dict(measure(shape), split=split_of(i), kind=shape.params["kind"],
                        sex=shape.params["sex"], size=shape.params["size"])
     return pd.DataFrame.from_dict(rows, orient="index")
 

@@ -166,11 +166,18 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
     runs = store.runs(suite)
     versions: dict[str, set[str]] = {}
     per_exp: dict[str, float] = {}
+    data: set[str] = set()
+    atlases: set[str] = set()
     for row in rows:
         for pkg, ver in row["versions"].items():
             if pkg != "method":
                 versions.setdefault(pkg, set()).add(str(ver))
         per_exp[row["experiment"]] = per_exp.get(row["experiment"], 0.0) + _cell_seconds(row)
+        d = row.get("definition") or {}
+        if d.get("dataset_version"):
+            data.add(f"{d['dataset']} {d['dataset_version']}")
+        if d.get("atlas_sha256"):
+            atlases.add(f"{d['atlas']} (sha256 {str(d['atlas_sha256'])[:12]})")
     return {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "git_revision": _git_revision(),
@@ -179,6 +186,8 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
         "cores": sorted({r["cores"] for r in runs if r["cores"]}) or [os.cpu_count()],
         "jobs": sorted({r["jobs"] for r in runs if r["jobs"]}),
         "versions": {k: ", ".join(sorted(v)) for k, v in sorted(versions.items())},
+        "data": sorted(data),
+        "atlases": sorted(atlases),
         "cell_runtime_s": math.fsum(r["runtime_s"] or 0.0 for r in rows),
         "cell_seconds_per_experiment": dict(sorted(per_exp.items())),
         "wall_s": math.fsum(r["wall_s"] or 0.0 for r in runs),
@@ -200,6 +209,7 @@ def provenance_lines(prov: dict[str, Any]) -> list[str]:
         f"({', '.join(f'{n} {s}' for s, n in sorted(prov['statuses'].items()))})",
         f"- cell time per experiment (fit + scoring, summed over cells): {per or 'n/a'}",
         f"- versions: {'; '.join(f'{k} {v}' for k, v in prov['versions'].items()) or 'n/a'}",
+        f"- data: {', '.join(prov.get('data') or ['n/a'])}; atlas: {', '.join(prov.get('atlases') or ['n/a'])}",
     ]
 
 

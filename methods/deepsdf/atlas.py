@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 from pathlib import Path
 from typing import Any
 
@@ -195,14 +196,42 @@ def resolve(name_or_path: str | Path) -> Path:
     return Path(name_or_path)
 
 
+class AtlasCohortMismatch(ValueError):
+    """The atlas was trained on another cohort version than the one the code generates now."""
+
+
+ALLOW_OTHER_COHORT_ENV = "SHAPEUQ_ALLOW_OTHER_COHORT"  # "1": load atlases trained on another cohort
+
+
+def check_cohort(meta: dict[str, Any], path: Path, name: str) -> None:
+    """Refuse an atlas whose training cohort version differs from the current cohort's.
+
+    Atlases trained on data of their own (no cohort in the metadata) are not checked.
+    """
+    from shapeuq.datasets.cohort import COHORT_VERSION
+
+    trained_on = (meta.get("cohort") or {}).get("version")
+    if trained_on is None or trained_on == COHORT_VERSION or os.environ.get(ALLOW_OTHER_COHORT_ENV) == "1":
+        return
+    profile = meta.get("profile", name)
+    raise AtlasCohortMismatch(
+        f"atlas {name!r} ({path}) was trained on cohort {trained_on}, but the cohort is now {COHORT_VERSION}: "
+        f"its results would not be comparable. Retrain it with `shapeuq train-atlas --profile {profile}`, "
+        f"or set {ALLOW_OTHER_COHORT_ENV}=1 (or pass allow_other_cohort=True) to use it anyway")
+
+
 @functools.lru_cache(maxsize=8)
 def _load(path: str) -> Atlas:
     net, latents, meta, _ = load_checkpoint(path)
     return Atlas(net, latents, meta, name=Path(path).stem)
 
 
-def load_atlas(name_or_path: str | Path = "default") -> Atlas:
-    """The atlas named "tiny"/"default"/"paper" (committed checkpoints) or stored at a path."""
+def load_atlas(name_or_path: str | Path = "default", allow_other_cohort: bool = False) -> Atlas:
+    """The atlas named "tiny"/"default"/"paper" (committed checkpoints) or stored at a path.
+
+    An atlas trained on another cohort version raises `AtlasCohortMismatch` unless
+    `allow_other_cohort` (or the environment variable `SHAPEUQ_ALLOW_OTHER_COHORT=1`) allows it.
+    """
     path = resolve(name_or_path)
     if not path.is_file():
         if str(name_or_path) in NAMED:
@@ -212,4 +241,7 @@ def load_atlas(name_or_path: str | Path = "default") -> Atlas:
                 f"shapeuq.methods.deepsdf.train --profile {name_or_path}`)")
         raise MethodUnavailable(f"no atlas checkpoint at {path}; give 'tiny', 'default' or an existing "
                                 "file written by `shapeuq train-atlas`")
-    return _load(str(path.resolve()))
+    atlas = _load(str(path.resolve()))
+    if not allow_other_cohort:
+        check_cohort(atlas.meta, path, str(name_or_path))
+    return atlas

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import math
 import sys
 import time
@@ -64,13 +65,14 @@ class TrainConfig:
 
 PROFILES: dict[str, TrainConfig] = {
     # seconds, for tests: a small network on 8 shapes
-    "tiny": TrainConfig(epochs=60, points_per_step=512, max_shapes=8, samples_near=1792, samples_uniform=256,
+    "tiny": TrainConfig(epochs=150, points_per_step=512, max_shapes=8, samples_near=1792, samples_uniform=256,
                         latent_dim=16, hidden=64, n_layers=3, lr=0.005, lr_latent=0.01, snapshot_every=1000),
-    # the shipped atlas: the paper's architecture, sized for ~40 min on a shared 2-core machine
-    # (lr 0.005, the paper's, oscillated at data RMSE 11-12 mm at this batch size; 256 points per
-    # shape and step plateaued at 10.5 mm: many small steps converge faster within the budget)
-    "default": TrainConfig(epochs=24, points_per_step=64, shapes_per_step=20, samples_near=3584,
-                           samples_uniform=512, lr=0.001, lr_latent=0.005, snapshot_every=4),
+    # the shipped atlas: the paper's architecture; a pool of 66k samples per training heart (each
+    # epoch walks a fresh permutation of every pool), 64 epochs of 3840-point steps (30 hearts x 128
+    # points): 253 M point evaluations, lr decayed x 0.25 after 70 % and 90 % of the epochs
+    "default": TrainConfig(epochs=64, points_per_step=128, shapes_per_step=30, samples_near=60_000,
+                           samples_uniform=6_000, lr=0.001, lr_latent=0.005, lr_decay=0.25,
+                           lr_decay_at=(0.7, 0.9), snapshot_every=2),
     # the paper: 2000 epochs on every training sample
     "paper": TrainConfig(epochs=2000, points_per_shape=0, points_per_step=2048, snapshot_every=20),
 }
@@ -150,6 +152,7 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
     pool = min(len(x) for x in xs)
     x_all = torch.from_numpy(np.stack([x[:pool] for x in xs]).astype(np.float32))  # (N, P, 3)
     s_all = torch.from_numpy(np.stack([s[:pool] for s in ss]).astype(np.float32))  # (N, P, 4)
+    digest = hashlib.sha256(x_all.numpy().tobytes() + s_all.numpy().tobytes()).hexdigest()
     n_shapes = len(samples)
     arch = config.architecture()
     net = SDFNet(arch, seed=seed)
@@ -186,7 +189,8 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
         return {**(meta or {}), "config": {**cfg_dict, "sigma": config.sigma}, "seed": seed, "epoch": epoch,
                 "normalisation": {"center": center.tolist(), "scale": scale, "box_mm": box.tolist()}, "history": history,
                 "train_seconds": time.perf_counter() - t0, "n_training_shapes": n_shapes,
-                "final_losses": terms}
+                "final_losses": terms, "samples_sha256": digest, "pool_per_shape": pool,
+                "point_evaluations": int(epoch * n_chunks * step_pts * n_shapes)}
 
     for epoch in bar:
         for g, base in zip(opt.param_groups, (config.lr, config.lr_latent)):
@@ -200,8 +204,8 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
             idx_pts = perm[:, c * step_pts:(c + 1) * step_pts]
             for j in range(0, n_shapes, per_step):
                 shp = torch.from_numpy(order[j:j + per_step])
-                x = torch.gather(x_all[shp], 1, idx_pts[shp, :, None].expand(-1, -1, 3))
-                s = torch.gather(s_all[shp], 1, idx_pts[shp, :, None].expand(-1, -1, 4))
+                rows, cols = shp[:, None], idx_pts[shp]  # index the batch only, never copy whole pools
+                x, s = x_all[rows, cols], s_all[rows, cols]
                 loss, parts = atlas_loss(net, x, s, latents[shp], config.latent_reg, config.alpha, scale)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()

@@ -152,3 +152,39 @@ def test_default_mesh_box_is_the_training_region(toy_atlas):
 
     pts = np.concatenate([s["points"] for s in toy_samples(6, n=2048)])
     np.testing.assert_allclose(toy_atlas.default_bounds(), np.stack([pts.min(0), pts.max(0)]), rtol=1e-6)
+
+
+def test_committed_atlases_record_the_current_cohort_and_their_samples():
+    from shapeuq.datasets.cohort import COHORT_VERSION, shape_ids
+
+    for name in ("tiny", "default"):
+        meta = load_atlas(name).meta
+        assert meta["cohort"]["version"] == COHORT_VERSION, f"retrain {name}: shapeuq train-atlas --profile {name}"
+        assert meta["cohort"]["ids"] == shape_ids("train")[: len(meta["cohort"]["ids"])]
+        assert len(meta["samples_sha256"]) == 64 and meta["point_evaluations"] > 0
+
+
+def test_atlas_of_another_cohort_is_refused_unless_allowed(toy_atlas_path, tmp_path, monkeypatch):
+    import json
+
+    from shapeuq.datasets.cohort import COHORT_VERSION
+    from shapeuq.methods.deepsdf.atlas import ALLOW_OTHER_COHORT_ENV, AtlasCohortMismatch
+    from shapeuq.methods.deepsdf.checkpoint import load_checkpoint, save_checkpoint
+
+    net, latents, meta, _ = load_checkpoint(toy_atlas_path)
+    assert "cohort" not in meta  # trained on data of its own: never checked
+    load_atlas(toy_atlas_path)
+    for version, refused in ((COHORT_VERSION, False), ("0-bv-0", True)):
+        path = save_checkpoint(tmp_path / f"{version}.safetensors", net, latents,
+                               {**{k: v for k, v in meta.items() if k not in ("format", "architecture")},
+                                "cohort": {"version": version}, "profile": "default"})
+        if not refused:
+            assert load_atlas(path).meta["cohort"]["version"] == version
+            continue
+        with pytest.raises(AtlasCohortMismatch, match="shapeuq train-atlas --profile default") as err:
+            load_atlas(path)
+        assert "0-bv-0" in str(err.value) and COHORT_VERSION in str(err.value) and str(path) in str(err.value)
+        assert load_atlas(path, allow_other_cohort=True).meta["cohort"]["version"] == version
+        monkeypatch.setenv(ALLOW_OTHER_COHORT_ENV, "1")
+        assert load_atlas(path).meta["cohort"]["version"] == version
+        assert json.loads(path.with_suffix(".json").read_text())["cohort"]["version"] == version

@@ -21,6 +21,10 @@ def test_training_reduces_the_loss(toy_atlas):
     losses = toy_atlas.meta["final_losses"]
     assert set(losses) >= {"total", "data", "latent", "lipschitz", "data_rmse_mm"}
     assert toy_atlas.meta["normalisation"]["scale"] > 0
+    # every epoch walks each shape's whole pool of 2048 samples in steps of 512 points
+    assert toy_atlas.meta["pool_per_shape"] == 2048
+    assert toy_atlas.meta["point_evaluations"] == TOY_CONFIG.epochs * 6 * 2048
+    assert len(toy_atlas.meta["samples_sha256"]) == 64
 
 
 def test_same_seed_same_weights_other_seed_other_weights(tmp_path):
