@@ -1,4 +1,4 @@
-"""The core types of DESIGN.md: Observation, Predictive, Reconstruction, Context, Method.
+"""The core types every layer shares: Observation, Predictive, Reconstruction, Context, Method.
 
 `Shape` lives in `shapeuq.datasets.shape` because its signed distance needs the mesh code.
 Everything here is plain numpy so that every layer can import it cheaply.
