@@ -29,10 +29,10 @@ def median_time(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def best_matmul_rate(engine: str, hidden: int, repeats: int) -> float:
-    """Best FLOP/s of (n, hidden) @ (hidden, hidden) over a few n, for 'torch' or 'jax'."""
+def best_matmul_rate(engine: str, hidden: int, repeats: int, sizes: tuple[int, ...] = (256, 1024, 4096)) -> float:
+    """Best FLOP/s of (n, hidden) @ (hidden, hidden) over the n in `sizes`, for 'torch' or 'jax'."""
     best = 0.0
-    for n in (256, 1024, 4096):
+    for n in sizes:
         a = np.random.default_rng(0).normal(size=(n, hidden)).astype(np.float32)
         b = np.random.default_rng(1).normal(size=(hidden, hidden)).astype(np.float32)
         if engine == "torch":

@@ -20,29 +20,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
-from bench_atlas import median_time  # noqa: E402
-
-
-def matmul_rate(engine: str, hidden: int, repeats: int) -> float:
-    """Best FLOP/s of (n, hidden) @ (hidden, hidden) over a few n, with the current threads."""
-    best = 0.0
-    for n in (1024, 4096, 16384):
-        a = np.random.default_rng(0).normal(size=(n, hidden)).astype(np.float32)
-        b = np.random.default_rng(1).normal(size=(hidden, hidden)).astype(np.float32)
-        if engine == "torch":
-            import torch
-
-            ta, tb = torch.from_numpy(a), torch.from_numpy(b)
-            t = median_time(lambda: ta @ tb, repeats)
-        else:
-            import jax
-            import jax.numpy as jnp
-
-            ja, jb = jnp.asarray(a), jnp.asarray(b)
-            f = jax.jit(lambda x, y: x @ y)
-            t = median_time(lambda: f(ja, jb).block_until_ready(), repeats)
-        best = max(best, 2.0 * n * hidden * hidden / t)
-    return best
+from bench_atlas import best_matmul_rate, median_time  # noqa: E402
 
 
 def torch_step(config, n_shapes: int, batch_shapes: int, batch_points: int):
@@ -132,7 +110,7 @@ def main() -> None:
 
     config = PROFILES["default"]
     flops_pt = 3 * torch_step(config, 4, 1, 8)[0].flops_per_point()
-    rates = {e: matmul_rate(e, config.hidden, a.repeats) for e in ("torch", "jax")}
+    rates = {e: best_matmul_rate(e, config.hidden, a.repeats, sizes=(1024, 4096, 16384)) for e in ("torch", "jax")}
     print(f"threads {a.threads}; default profile {config.n_layers} x {config.hidden}, latent {config.latent_dim}: "
           f"{flops_pt / 1e6:.2f} MFLOP per training point (3 x forward)")
     print("best matmul: " + ", ".join(f"{e} {r / 1e9:.0f} GFLOP/s" for e, r in rates.items()))
