@@ -1,14 +1,14 @@
 """With the shipped atlas on a test heart, through the harness: Laplace, HMC and NUTS (both engines)
 reach ECE < 0.1 on their mesh nodes and R-hat < 1.05.
 
-Slow (about 7 min on 2 cores): a one-heart suite (`test-0`, 200 points on all four surfaces, the
+Slow (over 10 min on 2 cores with the shipped atlas): a one-heart suite (`test-0`, 200 points on all four surfaces, the
 `samplers` experiment's metrics) run by `shapeuq run`, then read back from the results store. The
 paper's sampler settings scaled down: 4 chains x (100 warm-up + 200 draws) (the paper: 20 x (100 +
 500)), HMC 200 warm-up steps (see HMC below), Laplace 5 MAPs x 400 draws; under the full noise
 model: the ordinary Gaussian likelihood ("sum"), zeta^2 ~ U(0, 10) inferred jointly (the paper's
 noise inference), the data prior, and the model's posterior predictive S(x, z) + N(0, zeta^2)
-("observation"). With the paper's tempered likelihood and the latent-only predictive the same
-samplers reach ECE 0.18-0.20 on this atlas (leaderboard/samplers.md): over-confident.
+("observation"). The `samplers` page of the leaderboard has the same samplers under the paper's
+tempered likelihood as well.
 """
 
 import pytest
@@ -17,7 +17,9 @@ from shapeuq.core.types import MethodUnavailable
 from shapeuq.runners.cli import main
 from shapeuq.runners.store import Store
 
-pytestmark = pytest.mark.slow
+# the one-heart suite runs inside the first test's fixture; with the shipped atlas it takes more than
+# pytest's 600 s default on 2 cores
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]
 
 MODEL = 'prior = "data", likelihood = "sum", infer_noise = true, predictive = "observation", n_predictive = 200'
 CHAINS = "chains = 4, warmup = 100, samples = 200"
