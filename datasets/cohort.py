@@ -240,7 +240,7 @@ def training_samples(shape_id: str, seed: int = 0, n_near: int = NEAR_POINTS, n_
 
 
 class SyntheticDataset:
-    """The synthetic cohort as a registered dataset: `ids(split)`, `load(shape_id)`, `kind(shape_id)`."""
+    """The synthetic cohort as a registered dataset: `ids(split)`, `load(shape_id)`, `description`."""
 
     split_names = SPLITS
 
@@ -254,9 +254,6 @@ class SyntheticDataset:
 
     def load(self, shape_id: str) -> Shape:
         return get_shape(shape_id, self.seed)
-
-    def kind(self, shape_id: str) -> str:
-        return kind_of(shape_id)
 
     @property
     def description(self) -> str:
