@@ -1,11 +1,14 @@
 """The paper's figures, drawn from store rows (matplotlib, PNG).
 
 Each function takes the `ok` rows of one experiment (dicts as the results store returns them)
-and writes one PNG; it returns the path, or None when the rows hold nothing to draw.
+and writes one PNG; it returns the path, or None when the rows hold nothing to draw. Rows of
+different conditions (scenario labels: sparsity levels, noise levels, normals sources) are never
+pooled: `per_condition` draws one figure per condition, as the tables keep one row per condition.
 """
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from pathlib import Path
 from typing import Callable
@@ -44,31 +47,77 @@ def _ac_matrix(rows: list[dict]) -> np.ndarray:
     return np.asarray(mats, dtype=float).reshape(-1, len(AC_COLUMNS))
 
 
+def conditions(rows: list[dict]) -> dict[str, list[dict]]:
+    """Rows split by scenario label (one condition each: a sparsity level, a noise level, a normals
+    source), in the order the rows come; figures draw one condition at a time, as the tables do."""
+    out: dict[str, list[dict]] = {}
+    for r in rows:
+        out.setdefault(r.get("scenario_label") or r["scenario"], []).append(r)
+    return out
+
+
+def slug(text: str) -> str:
+    """A file-name-safe form of a scenario label, e.g. 'surface_points[normals=oracle]' -> 'normals-oracle'."""
+    inner = text[text.index("[") + 1: text.rindex("]")] if "[" in text and text.endswith("]") else text
+    return re.sub(r"[^A-Za-z0-9.]+", "-", inner).strip("-").lower() or "all"
+
+
+def per_condition(rows: list[dict], out_dir: Path, stem: str, draw, *args) -> list[Path]:
+    """Call draw(rows_of_condition, path, condition, *args) once per condition; one file each
+    (`{stem}.png` when there is one condition, `{stem}_{slug}.png` otherwise)."""
+    groups = conditions(rows)
+    made = []
+    for cond, rs in groups.items():
+        path = out_dir / (f"{stem}.png" if len(groups) == 1 else f"{stem}_{slug(cond)}.png")
+        made.append(draw(rs, path, cond, *args))
+    return [p for p in made if p is not None]
+
+
+def _heart_means(a: np.ndarray, hearts: list[str]) -> np.ndarray:
+    """(hearts, levels): each heart's mean AC over its repetitions."""
+    hs = np.asarray(hearts)
+    return np.stack([np.nanmean(a[hs == h], axis=0) for h in dict.fromkeys(hearts)])
+
+
+def reliability(rows: list[dict]) -> dict[str, np.ndarray]:
+    """method label -> (hearts, 20) achieved coverage per heart (mean over its repetitions)."""
+    groups = {}
+    for m, rs in _by_method(rows).items():
+        rs = [r for r in rs if all(c in r["metrics"] for c in AC_COLUMNS)]
+        if rs:
+            groups[m] = _heart_means(_ac_matrix(rs), [r["shape"] for r in rs])
+    return groups
+
+
 def calibration_curves(rows: list[dict], out: Path, title: str) -> Path | None:
-    """AC(q) against q per method (mean over cells), with the ideal diagonal."""
-    groups = {m: _ac_matrix(rs) for m, rs in _by_method(rows).items()}
-    groups = {m: a for m, a in groups.items() if len(a)}
+    """Reliability diagram of one condition: AC(q) against q per method (mean over hearts), with a
+    band over the hearts (the range of the per-heart curves) and the ideal diagonal."""
+    groups = reliability(rows)
     if not groups:
         return None
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(4.6, 4.2))
+    fig, ax = plt.subplots(figsize=(5.0, 4.4))
     ax.plot([0, 1], [0, 1], "k--", lw=1, label="ideal")
     reference = {_label(r) for r in rows if r.get("reference")}
     colours = plt.get_cmap("tab20").colors  # one colour per curve (tab10 repeats after ten)
-    for i, (m, a) in enumerate(groups.items()):
-        ax.plot(LEVELS, np.nanmean(a, axis=0), marker="o", ms=3, lw=1.3, color=colours[i % len(colours)],
-                ls=":" if m in reference else "-", label=f"{m} (n={len(a)})")
+    for i, (m, h) in enumerate(groups.items()):
+        c = colours[i % len(colours)]
+        ax.plot(LEVELS, h.mean(axis=0), marker="o", ms=3, lw=1.3, color=c,
+                ls=":" if m in reference else "-", label=f"{m} ({len(h)} hearts)")
+        if len(h) > 1:
+            ax.fill_between(LEVELS, h.min(axis=0), h.max(axis=0), color=c, alpha=0.15, lw=0)
     ax.set(xlabel="nominal level q", ylabel="achieved coverage AC(q)", xlim=(0, 1.02), ylim=(0, 1.02),
-           title=f"{title}: calibration")
-    ax.legend(fontsize=7, loc="upper left")
+           title=f"{title}\nreliability (band: range over hearts)")
+    ax.legend(fontsize=6.5, loc="upper left")
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
     return out
 
 
-def ac_boxplots(rows: list[dict], out: Path, title: str) -> Path | None:
-    """The paper's Fig. 2/4/5 panel: per method, boxplots of AC at each level, and ECE mean +- std."""
+def ac_boxplots(rows: list[dict], out: Path, title: str, max_cols: int = 5) -> Path | None:
+    """The paper's Fig. 2/4/5 panel of one condition: per method, boxplots of AC at each level
+    (a grid of at most `max_cols` columns), and ECE mean +- std."""
     groups = {m: (_ac_matrix(rs), [r["metrics"]["ece"] for r in rs if "ece" in r["metrics"]])
               for m, rs in _by_method(rows).items()}
     groups = {m: g for m, g in groups.items() if len(g[0])}
@@ -76,20 +125,25 @@ def ac_boxplots(rows: list[dict], out: Path, title: str) -> Path | None:
         return None
     plt = _plt()
     n = len(groups)
-    fig, axes = plt.subplots(1, n + 1, figsize=(2.9 * n + 3.2, 3.3), squeeze=False)
-    for ax, (m, (a, _)) in zip(axes[0], groups.items()):
+    cols = min(n + 1, max_cols)
+    nrows = -(-(n + 1) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(2.9 * cols, 2.9 * nrows + 0.5), squeeze=False)
+    flat = axes.ravel()
+    for ax, (m, (a, _)) in zip(flat, groups.items()):
         ax.boxplot([a[:, j] for j in range(a.shape[1])], positions=LEVELS, widths=0.03, manage_ticks=False,
                    flierprops={"markersize": 2})
         ax.plot([0, 1], [0, 1], "r--", lw=1)
-        ax.set(title=m, xlabel="q", xlim=(0, 1.04), ylim=(0, 1.04))
-    axes[0][0].set_ylabel("AC(q)")
-    ax = axes[0][n]
+        ax.set(title=m, xlabel="q", ylabel="AC(q)", xlim=(0, 1.04), ylim=(0, 1.04))
+        ax.title.set_fontsize(8)
+    ax = flat[n]
     names = list(groups)
     eces = [np.asarray(groups[m][1], float) for m in names]
     ax.errorbar(range(n), [e.mean() if len(e) else np.nan for e in eces],
                 yerr=[e.std() if len(e) > 1 else 0 for e in eces], fmt="o", capsize=4)
-    ax.set_xticks(range(n), names, rotation=35, ha="right", fontsize=7)
+    ax.set_xticks(range(n), names, rotation=40, ha="right", fontsize=6)
     ax.set(title="ECE (mean ± std)", ylabel="ECE")
+    for extra in flat[n + 1:]:
+        extra.set_visible(False)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out)
@@ -98,27 +152,71 @@ def ac_boxplots(rows: list[dict], out: Path, title: str) -> Path | None:
 
 
 def sparsity_boxplots(rows: list[dict], out: Path, load: Callable[[str], dict]) -> Path | None:
-    """The paper's Fig. 1: per sparsity level, boxplots of per-node |true SDF| and per-node std."""
-    err, std = defaultdict(list), defaultdict(list)
+    """The paper's Fig. 1: per sparsity level and method, boxplots of per-node |true SDF| and
+    per-node std, with each heart's median joined across the levels (the within-heart trend that
+    pooling the hearts' nodes hides)."""
+    err, std = defaultdict(list), defaultdict(list)  # (method, level) -> [(heart, array)]
     for r in rows:
         level = r.get("scenario_params", {}).get("level")
         arrays = r.get("artifacts", {})
         if level is None or "node_abs_sdf" not in arrays:
             continue
-        err[level].append(load(arrays["node_abs_sdf"]))
+        err[_label(r), level].append((r["shape"], load(arrays["node_abs_sdf"])))
         if "node_std" in arrays:
-            std[level].append(load(arrays["node_std"]))
+            std[_label(r), level].append((r["shape"], load(arrays["node_std"])))
     if not err:
         return None
     plt = _plt()
-    levels = sorted(err)
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.3))
-    for ax, data, name in ((axes[0], err, "|true SDF| at MMSE mesh nodes [mm]"),
-                           (axes[1], std, "posterior std of the SDF [mm]")):
-        vals = [np.concatenate(data[lv]) if data.get(lv) else np.array([np.nan]) for lv in levels]
-        ax.boxplot(vals, tick_labels=[f"{20 * int(lv)} pts" for lv in levels], showfliers=False)
-        ax.set(ylabel=name, xlabel="observed LV points (lower l/5 of the y-range)")
-    fig.suptitle("sparsity: error and uncertainty against the number of points")
+    methods = sorted({m for m, _ in err})
+    levels = sorted({lv for _, lv in err})
+    fig, axes = plt.subplots(len(methods), 2, figsize=(8.6, 3.3 * len(methods)), squeeze=False)
+    for row_axes, m in zip(axes, methods):
+        for ax, data, name in ((row_axes[0], err, "|true SDF| at MMSE mesh nodes [mm]"),
+                               (row_axes[1], std, "posterior std of the SDF [mm]")):
+            pos = np.arange(1, len(levels) + 1)
+            vals = [np.concatenate([a for _, a in data[m, lv]]) if data.get((m, lv)) else np.array([np.nan])
+                    for lv in levels]
+            ax.boxplot(vals, positions=pos, tick_labels=[f"{20 * int(lv)} pts" for lv in levels], showfliers=False)
+            hearts = sorted({h for lv in levels for h, _ in data.get((m, lv), [])})
+            for h in hearts:
+                med = [next((float(np.median(a)) for hh, a in data.get((m, lv), []) if hh == h), np.nan)
+                       for lv in levels]
+                ax.plot(pos, med, "-", lw=0.8, alpha=0.6, marker=".", ms=3)
+            ax.set(ylabel=name, xlabel="observed LV points (lower l/5 of the y-range)", title=m)
+    fig.suptitle("sparsity: error and uncertainty against the number of points (lines: per-heart medians)")
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def cost_figure(rows: list[dict], out: Path) -> Path | None:
+    """The paper's Table I as a picture: ESS/s, wall time and gradient evaluations against the
+    number of samples, one line per sampler (methods without a `samples` parameter as a dashed level)."""
+    cols = (("ess_per_s", "bulk ESS per second"), ("runtime_s", "wall time of fit() [s]"),
+            ("grad_evals", "gradient evaluations"))
+    pts = defaultdict(list)  # method -> [(samples, {col: value})]
+    for r in rows:
+        vals = {c: r["metrics"].get(c, r.get("runtime_s") if c == "runtime_s" else None) for c, _ in cols}
+        pts[r["method"]].append((r.get("params", {}).get("samples"), vals))
+    if not any(v.get("ess_per_s") is not None for ps in pts.values() for _, v in ps):
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.7))
+    colours = plt.get_cmap("tab10").colors
+    for i, (m, ps) in enumerate(sorted(pts.items())):
+        c = colours[i % len(colours)]
+        for ax, (col, name) in zip(axes, cols):
+            xy = sorted((s, v[col]) for s, v in ps if s is not None and v.get(col) is not None)
+            flat = [v[col] for s, v in ps if s is None and v.get(col) is not None]
+            if xy:
+                x, y = zip(*xy)
+                ax.plot(x, y, marker="o", color=c, label=m)
+            elif flat:
+                ax.axhline(float(np.mean(flat)), color=c, ls="--", lw=1, label=f"{m} (no samples parameter)")
+            ax.set(xlabel="posterior samples per chain", ylabel=name, xscale="log", yscale="log")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("cost: effective samples per second, wall time and gradient evaluations (one CPU thread)")
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

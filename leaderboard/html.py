@@ -1,7 +1,9 @@
-"""The leaderboard as one self-contained HTML page: sortable tables, embedded figures, provenance.
+"""The leaderboard as one self-contained HTML page: sortable, filterable tables whose rows expand
+to per-heart values, a paired comparison of two rows per table, embedded figures, provenance.
 
-No network requests: styles and the sorting script are inline, figures are data URIs, so the
-page opens from the file system.
+No network requests: styles and the script are inline, figures are data URIs, so the page opens
+from the file system. The comparison's bootstrap runs in the page with a fixed seed, so the same
+page shows the same interval.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ class Section:
     notes: list[str] = field(default_factory=list)
     figures: list[Path] = field(default_factory=list)
     anchor: str = ""
+    # per row (optional): {"name", "columns": [header...], "directions": [...], "hearts": {heart: [value...]}}
+    details: list[dict] | None = None
 
 
 _STYLE = """
@@ -35,22 +39,55 @@ th,td{border:1px solid #d7dbe5;padding:.25rem .5rem;text-align:right;white-space
 th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0}
 th:hover{background:#dfe5f2}th.asc::after{content:" \\25B2"}th.desc::after{content:" \\25BC"}
 td:first-child,th:first-child,td:nth-child(2),th:nth-child(2){text-align:left}
-td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
+table.sortable>tbody>tr:not(.detail)>td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
 .findings li{margin:.2rem 0}
 tr.reference td{color:#5b6275;font-style:italic}
 .notes{font-size:.8rem;color:#4a5163}.prov{font-size:.8rem;background:#f6f7fa;padding:.6rem;border-radius:4px}
 img{max-width:100%;height:auto;border:1px solid #e4e6ee;margin:.4rem 0}
 .figs{display:flex;flex-wrap:wrap;gap:.6rem;align-items:flex-start}.figs img{max-width:48%;height:auto}
+.figs img.wide{max-width:100%}
+.tools{font-size:.82rem;margin:.6rem 0 .2rem;display:flex;flex-wrap:wrap;gap:.5rem;align-items:center}
+.tools input.filter{padding:.2rem .4rem;min-width:16em}
+button.expand{border:1px solid #c5cad8;background:#fff;border-radius:3px;cursor:pointer;font-size:.75rem;
+              padding:0 .3rem;margin-right:.3rem}
+tr.detail td{background:#fafbfd;text-align:left;white-space:normal}
+table.hearts{font-size:.78rem;margin:.2rem 0}table.hearts th{cursor:default;position:static}
+details.compare{font-size:.82rem;margin:.3rem 0}details.compare select{max-width:22em}
+.compare-out{margin:.4rem 0}.compare-out table th{cursor:default;position:static}
 """
 
 _SCRIPT = """
+function fmt(x){ if (x === null || x === undefined || isNaN(x)) return '—';
+  var a = Math.abs(x); if (a !== 0 && (a >= 1e4 || a < 1e-3)) return x.toExponential(2);
+  return a >= 100 ? x.toFixed(0) : x.toPrecision(3); }
+function esc(t){ var d = document.createElement('span'); d.textContent = t; return d.innerHTML; }
+function rng(seed){ return function(){ seed |= 0; seed = seed + 0x6D2B79F5 | 0;
+  var t = Math.imul(seed ^ seed >>> 15, 1 | seed); t = t + Math.imul(t ^ t >>> 7, 61 | t) ^ t;
+  return ((t ^ t >>> 14) >>> 0) / 4294967296; }; }
+function bootstrap(d, n, seed){  // percentile-bootstrap 95% interval of the mean of d
+  var r = rng(seed), means = [];
+  for (var b = 0; b < n; b++){ var s = 0; for (var i = 0; i < d.length; i++) s += d[Math.floor(r() * d.length)];
+    means.push(s / d.length); }
+  means.sort(function(a, b){ return a - b; });
+  return [means[Math.floor(0.025 * (n - 1))], means[Math.ceil(0.975 * (n - 1))]]; }
+function closeDetails(t){ t.querySelectorAll('tr.detail').forEach(function(d){ d.remove(); });
+  t.querySelectorAll('button.expand').forEach(function(b){ b.textContent = '+'; b.setAttribute('aria-expanded', 'false'); }); }
+function heartTable(det){
+  var hearts = Object.keys(det.hearts);
+  if (!hearts.length) return '<em>no heart with status ok</em>';
+  var h = '<table class="hearts"><thead><tr><th>heart</th>' + det.columns.map(function(c){ return '<th>' + esc(c) + '</th>'; }).join('')
+        + '</tr></thead><tbody>';
+  hearts.forEach(function(k){ h += '<tr><td>' + esc(k) + '</td>' + det.hearts[k].map(function(v){ return '<td>' + fmt(v) + '</td>'; }).join('') + '</tr>'; });
+  return h + '</tbody></table>'; }
 document.querySelectorAll('table.sortable').forEach(function(t){
   var keys = JSON.parse(t.getAttribute('data-keys'));
-  t.querySelectorAll('th').forEach(function(th, col){
+  var details = JSON.parse(t.getAttribute('data-details') || 'null');
+  t.querySelectorAll('thead th').forEach(function(th, col){
     th.addEventListener('click', function(){
+      closeDetails(t);
       var body = t.tBodies[0], rows = Array.prototype.slice.call(body.rows);
       var asc = !th.classList.contains('asc');
-      t.querySelectorAll('th').forEach(function(h){h.classList.remove('asc','desc');});
+      t.querySelectorAll('thead th').forEach(function(h){h.classList.remove('asc','desc');});
       th.classList.add(asc ? 'asc' : 'desc');
       rows.sort(function(a, b){
         var x = keys[+a.getAttribute('data-i')][col], y = keys[+b.getAttribute('data-i')][col];
@@ -63,28 +100,111 @@ document.querySelectorAll('table.sortable').forEach(function(t){
       rows.forEach(function(r){body.appendChild(r);});
     });
   });
+  t.querySelectorAll('button.expand').forEach(function(b){
+    b.addEventListener('click', function(ev){
+      ev.stopPropagation();
+      var tr = b.closest('tr'), next = tr.nextElementSibling;
+      if (next && next.classList.contains('detail')){ next.remove(); b.textContent = '+'; b.setAttribute('aria-expanded', 'false'); return; }
+      var d = document.createElement('tr'); d.className = 'detail';
+      d.innerHTML = '<td colspan="' + tr.cells.length + '">' + heartTable(details[+tr.getAttribute('data-i')]) + '</td>';
+      tr.parentNode.insertBefore(d, tr.nextSibling); b.textContent = '−'; b.setAttribute('aria-expanded', 'true');
+    });
+  });
+  var box = document.getElementById(t.id + '-filter');
+  if (box) box.addEventListener('input', function(){
+    closeDetails(t);
+    var words = box.value.toLowerCase().split(/\\s+/).filter(Boolean);
+    Array.prototype.forEach.call(t.tBodies[0].rows, function(r){
+      var text = r.textContent.toLowerCase();
+      r.style.display = words.every(function(w){ return text.indexOf(w) >= 0; }) ? '' : 'none';
+    });
+  });
+  var cmp = document.getElementById(t.id + '-compare');
+  if (cmp) cmp.querySelector('button').addEventListener('click', function(){
+    var sel = cmp.querySelectorAll('select'), a = +sel[0].value, b = +sel[1].value, c = +sel[2].value;
+    var A = details[a], B = details[b], out = cmp.querySelector('.compare-out');
+    var hearts = Object.keys(A.hearts).filter(function(h){ return h in B.hearts && A.hearts[h][c] !== null && B.hearts[h][c] !== null; });
+    if (a === b){ out.innerHTML = '<p>pick two different rows</p>'; return; }
+    if (!hearts.length){ out.innerHTML = '<p>no heart has a value of ' + esc(A.columns[c]) + ' in both rows</p>'; return; }
+    var diff = hearts.map(function(h){ return A.hearts[h][c] - B.hearts[h][c]; });
+    var mean = diff.reduce(function(s, x){ return s + x; }, 0) / diff.length;
+    var ci = diff.length > 1 ? bootstrap(diff, 2000, 12345) : [NaN, NaN];
+    var dir = A.directions[c], better = 0;
+    diff.forEach(function(x){ if ((dir === 'lower' && x < 0) || (dir === 'higher' && x > 0)) better++; });
+    var h = '<p class="compare-summary">' + esc(A.columns[c]) + ': ' + esc(A.name) + ' − ' + esc(B.name)
+      + ' = <b class="compare-mean">' + fmt(mean) + '</b> [<span class="compare-ci">' + fmt(ci[0]) + ', ' + fmt(ci[1])
+      + '</span>] (mean of per-heart differences, 95% percentile bootstrap over ' + diff.length + ' paired hearts)'
+      + ((dir === 'lower' || dir === 'higher') ? '; ' + esc(A.name) + ' better on ' + better + '/' + diff.length + ' hearts' : '') + '</p>';
+    h += '<table class="hearts"><thead><tr><th>heart</th><th>' + esc(A.name) + '</th><th>' + esc(B.name) + '</th><th>difference</th></tr></thead><tbody>';
+    hearts.forEach(function(k, i){ h += '<tr><td>' + esc(k) + '</td><td>' + fmt(A.hearts[k][c]) + '</td><td>' + fmt(B.hearts[k][c]) + '</td><td>' + fmt(diff[i]) + '</td></tr>'; });
+    out.innerHTML = h + '</tbody></table>';
+  });
 });
 """
 
 
+WIDE_PX = 1000  # figures wider than this get the page's full width (many panels), the others half of it
+
+
+def _png_width(raw: bytes) -> int:
+    """The width in pixels from a PNG's IHDR chunk (0 when the file is not a PNG)."""
+    return int.from_bytes(raw[16:20], "big") if raw[:8] == b"\x89PNG\r\n\x1a\n" else 0
+
+
 def _img(path: Path) -> str:
-    data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-    return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
+    raw = Path(path).read_bytes()
+    data = base64.b64encode(raw).decode("ascii")
+    wide = ' class="wide"' if _png_width(raw) > WIDE_PX else ""
+    return f'<img alt="{html.escape(Path(path).stem)}"{wide} src="data:image/png;base64,{data}">'
+
+
+def _clean(v):
+    return None if v is None or (isinstance(v, float) and v != v) else v
 
 
 def _table(sec: Section, index: int) -> str:
     keys = sec.sort_keys if sec.sort_keys is not None else [list(r) for r in sec.rows]
     keys = [[k if isinstance(k, (int, float, str)) or k is None else str(k) for k in row] for row in keys]
-    keys = [[None if isinstance(k, float) and k != k else k for k in row] for row in keys]  # NaN -> None
+    keys = [[_clean(k) for k in row] for row in keys]  # NaN -> None
     head = "".join(f"<th>{html.escape(h)}</th>" for h in sec.headers)
     body = []
     for i, row in enumerate(sec.rows):
         cls = ' class="reference"' if any("(reference)" in str(c) for c in row[:2]) else ""
-        tds = "".join(f"<td>{html.escape(str(c))}</td>" for c in row)
+        cells = [html.escape(str(c)) for c in row]
+        if sec.details is not None and cells:
+            cells[0] = (f'<button class="expand" type="button" aria-expanded="false" title="per-heart values">+</button>'
+                        + cells[0])
+        tds = "".join(f"<td>{c}</td>" for c in cells)
         body.append(f'<tr data-i="{i}"{cls}>{tds}</tr>')
     data_keys = html.escape(json.dumps(keys), quote=True)
-    return (f'<table class="sortable" id="table-{index}" data-keys="{data_keys}">'
+    extra = ""
+    if sec.details is not None:
+        clean = [{**d, "hearts": {h: [_clean(v) for v in vals] for h, vals in d.get("hearts", {}).items()}}
+                 for d in sec.details]
+        extra = f' data-details="{html.escape(json.dumps(clean), quote=True)}"'
+    return (f'<table class="sortable" id="table-{index}" data-keys="{data_keys}"{extra}>'
             f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")
+
+
+def _tools(sec: Section, index: int) -> str:
+    """The filter box, and the paired comparison of two rows when the rows have per-heart values."""
+    tid = f"table-{index}"
+    parts = [f"<div class='tools'><label>filter <input class='filter' id='{tid}-filter' type='search' "
+             f"placeholder='words every shown row contains, e.g. nuts oracle'></label>"
+             + (" <span>+ in the first column: per-heart values</span>" if sec.details is not None else "")
+             + "</div>"]
+    if sec.details:
+        names = [html.escape(d.get("name") or str(sec.rows[i][1])) for i, d in enumerate(sec.details)]
+        opts = "".join(f"<option value='{i}'>{n}</option>" for i, n in enumerate(names))
+        opts_b = "".join(f"<option value='{i}'{' selected' if i == min(1, len(names) - 1) else ''}>{n}</option>"
+                         for i, n in enumerate(names))
+        cols = "".join(f"<option value='{j}'>{html.escape(c)}</option>"
+                       for j, c in enumerate(sec.details[0].get("columns", [])))
+        parts.append(f"<details class='compare' id='{tid}-compare'><summary>compare two rows heart by heart</summary>"
+                     f"<select aria-label='row A'>{opts}</select> − <select aria-label='row B'>{opts_b}</select> "
+                     f"on <select aria-label='column'>{cols}</select> <button type='button'>compare</button>"
+                     "<div class='compare-out'></div></details>")
+    return "".join(parts)
 
 
 def render_html(title: str, sections: list[Section], provenance: list[str], intro: str = "",
@@ -102,6 +222,7 @@ def render_html(title: str, sections: list[Section], provenance: list[str], intr
     ) + "</nav>")
     for i, sec in enumerate(sections):
         parts.append(f"<h2 id='{html.escape(sec.anchor or f'sec-{i}')}'>{html.escape(sec.title)}</h2>")
+        parts.append(_tools(sec, i))
         parts.append(_table(sec, i))
         if sec.notes:
             parts.append("<div class='notes'>" + "".join(f"<p>{html.escape(n)}</p>" for n in sec.notes) + "</div>")

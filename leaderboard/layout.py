@@ -1,4 +1,4 @@
-"""How each experiment is shown: title, headline columns, ranking column and table notes.
+"""How each experiment is shown: title, headline columns, ranking column, table notes; the README's findings block.
 
 Presentation only: the CSV files keep every column. An experiment without an entry (a plugin's)
 shows all its columns except the 20 per-level coverages and is ranked by its first column.
@@ -6,7 +6,9 @@ shows all its columns except the 20 per-level coverages and is ranked by its fir
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 GEOMETRY_NOTE = ("CD: Chamfer distance, unsquared and symmetric (mean of the two directed mean "
                  "point-to-surface distances, 30,000 area-uniform points per mesh); HD: Hausdorff distance "
@@ -87,3 +89,30 @@ def layout_for(experiment: str, columns: list[str]) -> Layout:
         return LAYOUTS[experiment]
     shown = tuple(c for c in columns if not c.startswith("ac_q"))
     return Layout(experiment, shown, shown[0] if shown else "runtime_s", (CALIBRATION_NOTE, GEOMETRY_NOTE))
+
+
+FINDINGS_BEGIN = "<!-- findings:begin (written by `shapeuq publish`; edits between the markers are overwritten) -->"
+FINDINGS_END = "<!-- findings:end -->"
+
+
+def findings_block(found: list, prov: dict, board_readme: Path, readme: Path) -> list[str]:
+    """The lines between the markers: where the verdicts come from, then one line per finding."""
+    link = os.path.relpath(board_readme, readme.parent).replace(os.sep, "/")
+    head = (f"The paper's claims, checked on the published leaderboard ([{link}]({link}); suite "
+            f"{prov['suite']}, {prov['cells']} cells, revision {prov['git_revision']}, {prov['date']}):")
+    return [head, ""] + [f.markdown() for f in found] if found else [
+        head, "", "- no experiment of this suite makes one of the paper's checked claims."]
+
+
+def write_findings_block(readme: Path, found: list, prov: dict, board_readme: Path) -> Path:
+    """Rewrite the block between FINDINGS_BEGIN and FINDINGS_END in `readme` (everything else stays)."""
+    text = readme.read_text()
+    begin = next((i for i, ln in enumerate(text.splitlines()) if ln.startswith(FINDINGS_BEGIN[:20])), None)
+    end = next((i for i, ln in enumerate(text.splitlines()) if ln.strip() == FINDINGS_END), None)
+    if begin is None or end is None or end < begin:
+        raise ValueError(f"{readme} has no findings block; put the lines {FINDINGS_BEGIN!r} and {FINDINGS_END!r} "
+                         "where the findings belong, or publish with --no-readme")
+    lines = text.splitlines()
+    new = lines[: begin] + [FINDINGS_BEGIN] + findings_block(found, prov, board_readme, readme) + lines[end:]
+    readme.write_text("\n".join(new) + ("\n" if text.endswith("\n") else ""))
+    return readme

@@ -23,7 +23,7 @@ from shapeuq.core.registry import MetricSpec
 from shapeuq.leaderboard import figures as figs
 from shapeuq.leaderboard.findings import findings as compute_findings
 from shapeuq.leaderboard.html import Section, render_html
-from shapeuq.leaderboard.layout import CI_NOTE, layout_for
+from shapeuq.leaderboard.layout import CI_NOTE, layout_for, write_findings_block
 from shapeuq.leaderboard.stats import Summary, bootstrap_mean
 from shapeuq.runners.store import Store
 
@@ -45,6 +45,7 @@ class TableRow:
     values: dict[str, Summary]
     reasons: list[str] = field(default_factory=list)
     rank: int | None = None
+    per_heart: dict[str, dict[str, float]] = field(default_factory=dict)  # heart -> column -> mean over reps
 
     def mean(self, column: str) -> float | None:
         s = self.values.get(column)
@@ -99,10 +100,11 @@ def _assign_ranks(table: Table) -> None:
     spec = next((c for c in table.columns if c.name == table.rank_by), None)
     if spec is None or spec.direction == "info":
         return
-    ranked = sorted((r for r in table.rows if not r.reference and r.mean(spec.name) is not None),
-                    key=lambda r: _rank_key(spec, r.mean(spec.name)))
-    for i, row in enumerate(ranked, 1):
-        row.rank = i
+    for scenario in dict.fromkeys(r.scenario for r in table.rows):  # ranks compare one condition's rows only
+        ranked = sorted((r for r in table.rows if r.scenario == scenario and not r.reference
+                         and r.mean(spec.name) is not None), key=lambda r: _rank_key(spec, r.mean(spec.name)))
+        for i, row in enumerate(ranked, 1):
+            row.rank = i
 
 
 def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> dict[str, Table]:
@@ -132,10 +134,25 @@ def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> di
             table.rows.append(TableRow(
                 label=label, method=rows[0]["method"], scenario=scenario, reference=rows[0]["reference"],
                 n_ok=len(ok), n_cells=len(rows), values=values,
-                reasons=_reasons(rows)))
+                reasons=_reasons(rows), per_heart=_per_heart(ok, names)))
         _assign_ranks(table)
         tables[exp] = table
     return tables
+
+
+def _per_heart(ok: list[dict], names: list[str]) -> dict[str, dict[str, float]]:
+    """heart -> column -> mean over the heart's ok repetitions (finite values only)."""
+    out: dict[str, dict[str, float]] = {}
+    for heart in dict.fromkeys(r["shape"] for r in ok):
+        rs = [r for r in ok if r["shape"] == heart]
+        vals = {}
+        for col in names:
+            xs = [r["metrics"].get(col, r["runtime_s"] if col == "runtime_s" else None) for r in rs]
+            xs = [float(x) for x in xs if x is not None and math.isfinite(x)]
+            if xs:
+                vals[col] = math.fsum(xs) / len(xs)
+        out[heart] = vals
+    return out
 
 
 def _spec(col: dict[str, Any]) -> MetricSpec:
@@ -247,7 +264,8 @@ def markdown_table(table: Table, columns: list[str] | None = None) -> list[str]:
 
 def table_notes(table: Table) -> list[str]:
     ranked = next((c for c in table.columns if c.name == table.rank_by), None)
-    rank = f"rank: by {ranked.header} among the non-reference rows. " if ranked else ""
+    within = " of the same scenario" if table.several_scenarios else ""
+    rank = f"rank: by {ranked.header} among the non-reference rows{within}. " if ranked else ""
     return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *table.notes]
 
 
@@ -283,9 +301,13 @@ def write_csv(table: Table, path: Path) -> None:
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
     ok = [r for r in rows if r["status"] == "ok"]
-    made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]
+    made = figs.per_condition(ok, out, f"{exp}_calibration", lambda rs, p, c: figs.calibration_curves(
+        rs, p, f"{exp}: {c}"))
     if exp in ("samplers", "baselines", "noise"):
-        made.append(figs.ac_boxplots(ok, out / f"{exp}_ac_boxplots.png", exp))
+        made += figs.per_condition(ok, out, f"{exp}_ac_boxplots", lambda rs, p, c: figs.ac_boxplots(
+            rs, p, f"{exp}: {c}"))
+    if exp == "cost":
+        made.append(figs.cost_figure(ok, out / "cost_ess.png"))
     if exp == "sparsity":
         made.append(figs.sparsity_boxplots(ok, out / "sparsity_boxplots.png", load))
     if exp == "noise":
@@ -306,8 +328,12 @@ def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> 
             k.append(row.n_ok)
             k += [row.mean(c) for c in cols] + [len(row.reasons)]
             keys.append(k)
+        by_name = {c.name: c for c in table.columns}
+        details = [{"name": row.label + (f" · {row.scenario}" if table.several_scenarios else ""),
+                    "columns": [by_name[c].header for c in cols], "directions": [by_name[c].direction for c in cols],
+                    "hearts": {h: [v.get(c) for c in cols] for h, v in row.per_heart.items()}} for row in table.rows]
         sections.append(Section(title=table.title or exp, headers=_headers(table, cols),
-                                rows=[_row_cells(table, r, cols) for r in table.rows], sort_keys=keys,
+                                rows=[_row_cells(table, r, cols) for r in table.rows], sort_keys=keys, details=details,
                                 notes=([table.summary] if table.summary else []) + table_notes(table),
                                 figures=figures.get(exp, []), anchor=exp))
     return sections
@@ -333,8 +359,13 @@ def render_readme(tables: dict[str, Table], prov: dict[str, Any], figures: dict[
 
 
 def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", suite: str | None = None,
-            *, figures: bool = True, html: bool = True) -> list[Path]:
-    """Write per-experiment `.md`/`.csv`, `README.md`, `index.html` and `figures/` under `out`."""
+            *, figures: bool = True, html: bool = True, extra_figures: dict[str, list[Path]] | None = None,
+            readme: str | os.PathLike | None = None) -> list[Path]:
+    """Write per-experiment `.md`/`.csv`, `README.md`, `index.html` and `figures/` under `out`.
+
+    `extra_figures` (experiment -> PNGs already under `out/figures`) join an experiment's figures;
+    `readme`: a file whose findings block (between FINDINGS_BEGIN and FINDINGS_END) is rewritten.
+    """
     out_dir = Path(out)
     with Store(results, create=False) as store:
         if suite is None:
@@ -355,6 +386,9 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
     if not tables:
         raise ValueError(f"no results to publish in {results}; run `shapeuq run SUITE` first")
     out_dir.mkdir(parents=True, exist_ok=True)
+    for exp, paths in (extra_figures or {}).items():
+        if exp in tables:
+            made.setdefault(exp, []).extend(paths)
     written = [p for ps in made.values() for p in ps]
     for exp, table in tables.items():
         md, csv_path = out_dir / f"{exp}.md", out_dir / f"{exp}.csv"
@@ -362,9 +396,11 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
         write_csv(table, csv_path)
         written += [md, csv_path]
     found = compute_findings(rows)
-    readme = out_dir / "README.md"
-    readme.write_text(render_readme(tables, prov, made, found))
-    written.append(readme)
+    board_readme = out_dir / "README.md"
+    board_readme.write_text(render_readme(tables, prov, made, found))
+    written.append(board_readme)
+    if readme is not None:
+        written.append(write_findings_block(Path(readme), found, prov, board_readme))
     if html:
         page = out_dir / "index.html"
         intro = ("Methods as rows, metrics as columns (units in brackets, arrows: better direction); "

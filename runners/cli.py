@@ -57,6 +57,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if not args.quiet:
+        _log(f"loading suite {args.suite} and its methods...")  # the imports below take seconds: say so at once
     from shapeuq.runners.execute import metric_columns, run_plan
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import load_suite
@@ -94,11 +96,32 @@ def _split(val: str | None) -> list[str] | None:
     return [v.strip() for v in val.split(",") if v.strip()] if val else None
 
 
+def _reason_line(error: str | None, limit: int = 110) -> str:
+    """The last non-empty line of a reason or traceback (the exception), shortened."""
+    lines = [ln.strip() for ln in (error or "").splitlines() if ln.strip()]
+    text = lines[-1] if lines else "no reason stored"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from shapeuq.runners.store import STATUSES, Store
 
     with Store(args.results, create=False) as store:
         suites = [args.suite] if args.suite else store.suites()
+        if args.suite and args.suite not in store.suites():
+            raise ValueError(f"--suite {args.suite!r} has no results in {store.path}; "
+                             f"it holds {', '.join(store.suites()) or 'no suite yet'}")
+        if args.failed:
+            bad = [r for suite in suites for r in store.rows(suite=suite) if r["status"] != "ok"]
+            order = {s: i for i, s in enumerate(("failed", "timeout", "skipped"))}
+            bad.sort(key=lambda r: order.get(r["status"], 9))
+            print(f"{'key':<12} {'status':<8} {'experiment':<14} {'method':<28} {'shape':<10} {'scenario':<36} reason")
+            for r in bad:
+                print(f"{r['key'][:12]:<12} {r['status']:<8} {r['experiment']:<14} {r['method_label']:<28} "
+                      f"{r['shape']:<10} {r['scenario_label']:<36} {_reason_line(r['error'])}")
+            _log(f"{len(bad)} cell(s) not ok" + ("; `shapeuq show cell KEY` prints one with its traceback"
+                                                 if bad else ""))
+            return 0
         print(f"{'suite':<12} {'experiment':<20} " + " ".join(f"{s:>8}" for s in STATUSES) + f" {'missing':>8}")
         for suite in suites:
             counts = store.counts(suite)
@@ -191,17 +214,76 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_publish(args: argparse.Namespace) -> int:
-    from shapeuq.leaderboard.publish import publish
+def default_readme(out: str) -> Path | None:
+    """The README.md beside the leaderboard folder (e.g. the repository's for `--out leaderboard`),
+    when it has a findings block; None otherwise."""
+    from shapeuq.leaderboard.layout import FINDINGS_END
 
-    for path in publish(args.results, args.out, args.suite):
+    path = Path(out).resolve().parent / "README.md"
+    return path if path.is_file() and FINDINGS_END in path.read_text() else None
+
+
+def cmd_publish(args: argparse.Namespace) -> int:
+    _log(f"loading the results store {Path(args.results) / 'results.sqlite'}...")
+    from shapeuq.leaderboard.publish import publish
+    from shapeuq.runners.store import Store
+
+    readme = None if args.no_readme else (Path(args.readme) if args.readme else default_readme(args.out))
+    extra = {}
+    if args.surface_maps and not args.no_figures:
+        from shapeuq.runners.cellview import leaderboard_surface_maps
+
+        with Store(args.results, create=False) as store:
+            suite = args.suite or (store.runs()[-1]["suite"] if store.runs() else None)
+            rows = store.rows(suite=suite) if suite in store.suites() else []
+        if rows:
+            _discover(args)
+            extra = leaderboard_surface_maps(rows, Path(args.out) / "figures", log=_log)
+    for path in publish(args.results, args.out, args.suite, figures=not args.no_figures, extra_figures=extra,
+                        readme=readme):
         _log(f"wrote {path}")
+    return 0
+
+
+def cmd_show_cell(args: argparse.Namespace) -> int:
+    """Print one cell of the store (parameters, status, reason or traceback, metrics, diagnostics,
+    artifacts); with --out, refit it and draw its points and mean surfaces by std and |error|."""
+    if len(args.id) != 1:
+        raise ValueError(f"show cell: give one cell key (or its first characters), not {' '.join(args.id)}")
+    for flag in ("labels", "label_key", "scenario"):
+        if getattr(args, flag):
+            raise ValueError(f"show cell: --{flag.replace('_', '-')} is for `show shape`")
+    _log(f"loading cell {args.id[0]} from {Path(args.results) / 'results.sqlite'}...")  # imports take seconds
+    from shapeuq.runners.cellview import draw_cell, find_row, report
+    from shapeuq.runners.store import Store
+
+    with Store(args.results, create=False) as store:
+        row = find_row(store, args.id[0])
+        columns = {c["name"]: c for c in store.columns()}
+    print("\n".join(report(row, columns)))
+    if args.out:
+        if row["status"] != "ok":
+            draw_cell(row, Path(args.out))  # refuses, naming the reason
+        _log(f"refitting cell {row['key'][:12]} ({row['method_label']} on "
+             f"{args.heart or row['shape']}) to draw it...")
+        _discover(args)
+        draw_cell(row, Path(args.out), shape_id=args.heart)
+        _log(f"wrote {args.out}")
+    elif args.heart:
+        raise ValueError("show cell: --heart refits the cell on another heart for the picture; give --out FILE.png")
     return 0
 
 
 def cmd_show(args: argparse.Namespace) -> int:
     """Render a dataset heart by id, or a heart from mesh files (four surfaces, or one labelled file)."""
     import os
+
+    if args.what == "cell":
+        return cmd_show_cell(args)
+    if not args.out:
+        raise ValueError("show shape: give --out FILE.png (the picture to write)")
+    if args.heart:
+        raise ValueError("show shape: --heart is for `show cell`; give the heart's id as ID")
 
     # a mesh file: an existing path, a name with an extension, or SURFACE=PATH; a dataset id is none of these
     is_file = [os.path.exists(a) or "=" in a or bool(os.path.splitext(a)[1]) for a in args.id]
@@ -311,8 +393,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("status", parents=[common, results], help="cell counts per experiment and status",
-                       description="Cell counts per suite, experiment and status.")
+                       description="Cell counts per suite, experiment and status; with --failed, one line per "
+                                   "cell that is not ok (key, status, experiment, method, shape, scenario, reason).")
     p.add_argument("--suite", help="only this suite")
+    p.add_argument("--failed", action="store_true",
+                   help="list the cells that are not ok (failed, timeout, skipped) with their reason; "
+                        "`shapeuq show cell KEY` prints one in full")
     p.set_defaults(func=cmd_status)
 
     p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
@@ -325,20 +411,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("publish", parents=[common, results], help="write the leaderboard tables",
-                       description="Write a Markdown table and a CSV per experiment with a provenance header.")
+                       description="Write a Markdown table and a CSV per experiment with a provenance header, "
+                                   "figures, DIR/README.md, the self-contained DIR/index.html, and the findings "
+                                   "block of the README beside DIR.")
     p.add_argument("--suite", help="suite to publish (default: the last one run)")
     p.add_argument("--out", default="leaderboard", metavar="DIR", help="output folder (default: leaderboard/)")
+    p.add_argument("--readme", metavar="FILE",
+                   help="rewrite the findings block (between the findings:begin/end markers) of FILE; default: the "
+                        "README.md beside DIR when it has the markers (the repository's for --out leaderboard)")
+    p.add_argument("--no-readme", action="store_true", help="leave every README outside DIR as it is")
+    p.add_argument("--no-surface-maps", dest="surface_maps", action="store_false",
+                   help="skip the surface uncertainty maps (samplers, baselines: each method's mean surfaces "
+                        "coloured by std and |error| on a healthy and a pathological heart); the store keeps no "
+                        "reconstructions, so publish refits those cells from their definitions (minutes)")
+    p.add_argument("--no-figures", action="store_true", help="tables, pages and findings only (fast)")
     p.set_defaults(func=cmd_publish)
 
-    p = sub.add_parser("show", parents=[common], help="render a heart (and an observation) to a PNG",
-                       description="Render the four surfaces of a heart: a 3D view, a long-axis and a short-axis "
-                                   "cut; optionally with the points of an observation scenario.")
-    p.add_argument("what", choices=("shape",), help="what to show")
-    p.add_argument("id", nargs="+", metavar="ID_OR_FILE",
-                   help="shape id, e.g. test-0 (see `shapeuq list datasets`), or mesh files: four surfaces in the "
-                        "order lv_endo lv_epi rv_endo rv_epi (or as SURFACE=PATH), or one labelled mesh or .npy/.npz "
-                        "label volume with --labels")
-    p.add_argument("--out", required=True, metavar="FILE.png")
+    p = sub.add_parser("show", parents=[common, results], help="render a heart to a PNG, or report one cell",
+                       description="show shape ID: render the four surfaces of a heart (a 3D view, a long-axis and "
+                                   "a short-axis cut), optionally with the points of an observation scenario. "
+                                   "show cell KEY: print one cell of the store (parameters, status, reason or "
+                                   "traceback, metrics, diagnostics, artifacts); with --out, a picture of it: the "
+                                   "observed points and the mean surfaces coloured by predictive std and by "
+                                   "|error| against the true heart. The store keeps no reconstructions, so the "
+                                   "picture comes from a refit: the cell is rebuilt from its stored definition "
+                                   "(same heart, observation seed, method parameters and seed) and fitted again "
+                                   "in this process, which takes as long as the cell's fit did.")
+    p.add_argument("what", choices=("shape", "cell"), help="what to show")
+    p.add_argument("id", nargs="+", metavar="ID_OR_FILE_OR_KEY",
+                   help="shape: a shape id, e.g. test-0 (see `shapeuq list datasets`), or mesh files: four surfaces "
+                        "in the order lv_endo lv_epi rv_endo rv_epi (or as SURFACE=PATH), or one labelled mesh or "
+                        ".npy/.npz label volume with --labels; cell: a cell key or its first 6+ characters "
+                        "(`shapeuq status --failed`, `shapeuq export`)")
+    p.add_argument("--out", metavar="FILE.png", help="the picture to write (required for shape; optional for cell)")
+    p.add_argument("--heart", metavar="ID",
+                   help="cell: refit the cell's definition on this heart instead (e.g. a pathological test-ood one)")
     p.add_argument("--dataset", default="synthetic")
     p.add_argument("--labels", metavar="SURFACE=VALUE,...",
                    help="labels of a single labelled file, e.g. lv_endo=1,lv_epi=2,rv_endo=3,rv_epi=4 (for a label "

@@ -78,8 +78,10 @@ class Attempts:
         return result if first is None else retried(result, first)
 
 
-def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int | None = None) -> None:
-    """Run cells on `jobs` persistent worker processes; call on_result(cell, result) for each.
+def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int | None = None,
+              on_start: Callable[[Cell], None] | None = None) -> None:
+    """Run cells on `jobs` persistent worker processes; call on_start(cell) when a worker takes a
+    cell (optional) and on_result(cell, result) for each.
 
     A worker whose memory mappings pass `recycle_limit(max_maps)` after a cell is replaced by a
     fresh process on the same core; a cell whose worker died is retried once (see `Attempts`).
@@ -98,7 +100,9 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int |
                         w.kill()
                         workers[i] = WorkerProcess(w.cpu)
                         continue
-                    pending.pop()
+                    cell = pending.pop()
+                    if on_start is not None:
+                        on_start(cell)
             busy = [w for w in workers if w.busy]
             if not busy:
                 continue
@@ -270,31 +274,89 @@ def metric_columns(cells: Iterable[Cell]) -> list[tuple]:
     return out
 
 
-class Progress:
-    """tqdm bar on stderr with done / failed / timeout / remaining counts (off when quiet)."""
+def cell_name(cell: Cell) -> str:
+    """A cell as a reader names it: experiment/method/shape/scenario (#repetition when > 0)."""
+    rep = f"#{cell.repetition}" if cell.repetition else ""
+    return f"{cell.experiment}/{cell.method_label}/{cell.shape}/{cell.scenario_label}{rep}"
 
-    def __init__(self, total: int, quiet: bool, already: int):
+
+class Progress:
+    """Progress on stderr: counts per status, remaining cells and the cells running now (off when quiet).
+
+    On a terminal a tqdm bar; otherwise (a log file, a batch job) plain lines: one at once, one
+    every `every` finished cells (default: about 20 lines per run, at least one per 10 cells),
+    one per cell that is not ok, and a last one, so a log shows how far a run got.
+    """
+
+    def __init__(self, total: int, quiet: bool, already: int, *, jobs: int = 1, stream: Any = None,
+                 every: int | None = None):
         self.counts: Counter[str] = Counter()
         self.total = total
+        self.running: dict[str, str] = {}
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet = quiet
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every = every or max(1, min(10, -(-total // 20)))
+        self.t0 = time.monotonic()
         self.bar = None
-        if not quiet:
+        if quiet:
+            return
+        head = f"{total} cells to run" + (f" ({already} already done)" if already else "") + f" on {jobs} worker(s)"
+        if self.tty:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="cell", file=sys.stderr, dynamic_ncols=True,
+            self.bar = tqdm(total=total, unit="cell", file=self.stream, dynamic_ncols=True,
                             desc=f"cells ({already} already done)" if already else "cells")
             self._postfix()
+            self.bar.refresh()
+        else:
+            self._line(head)
+
+    def _line(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+
+    def _counts(self) -> str:
+        done = sum(self.counts.values())
+        return (f"ok={self.counts['ok']} failed={self.counts['failed']} timeout={self.counts['timeout']} "
+                f"skipped={self.counts['skipped']} remaining={self.total - done}")
+
+    def _running(self, limit: int = 3) -> str:
+        names = list(self.running.values())
+        more = f" +{len(names) - limit} more" if len(names) > limit else ""
+        return ("running: " + ", ".join(names[:limit]) + more) if names else ""
 
     def _postfix(self) -> None:
-        done = sum(self.counts.values())
-        self.bar.set_postfix_str(
-            f"ok={self.counts['ok']} failed={self.counts['failed']} timeout={self.counts['timeout']} "
-            f"skipped={self.counts['skipped']} remaining={self.total - done}", refresh=False)
+        run = self._running(2)
+        self.bar.set_postfix_str(self._counts() + (f" | {run}" if run else ""), refresh=False)
 
-    def update(self, status: str) -> None:
+    def start(self, cell: Cell) -> None:
+        """A worker began `cell`."""
+        self.running[cell.key] = cell_name(cell)
+        if self.bar is not None:
+            self._postfix()
+            self.bar.refresh()
+
+    def update(self, status: str, cell: Cell | None = None, error: str | None = None) -> None:
+        """`cell` finished with `status`."""
         self.counts[status] += 1
+        if cell is not None:
+            self.running.pop(cell.key, None)
+        if self.quiet:
+            return
         if self.bar is not None:
             self._postfix()
             self.bar.update(1)
+            return
+        done = sum(self.counts.values())
+        if status != "ok" and cell is not None:
+            lines = [ln.strip() for ln in (error or "").splitlines() if ln.strip()]
+            self._line(f"  {status}: {cell_name(cell)} ({(lines[-1] if lines else 'no reason')[:160]})")
+        if done % self.every == 0 or done == self.total:
+            elapsed = time.monotonic() - self.t0
+            eta = f", about {elapsed / done * (self.total - done):.0f} s left" if done < self.total else ""
+            run = self._running()
+            self._line(f"cells {done}/{self.total} ({100 * done / max(self.total, 1):.0f}%) {self._counts()}; "
+                       f"{elapsed:.0f} s{eta}" + (f"; {run}" if run else ""))
 
     def close(self) -> None:
         if self.bar is not None:
@@ -316,7 +378,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     store.plan(suite, cells, metric_columns(cells))
     done = store.statuses()
     to_run = [c for c in cells if fresh or done.get(c.key) != "ok"]
-    progress = Progress(len(to_run), quiet, already=len(cells) - len(to_run))
+    progress = Progress(len(to_run), quiet, already=len(cells) - len(to_run), jobs=jobs)
     t0 = time.monotonic()
     run_id = store.start_run(suite=suite, started_at=now(),
                              cores=os.cpu_count(), jobs=jobs, executor=executor, git_revision=git_revision(),
@@ -324,7 +386,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
 
     def on_result(cell: Cell, result: dict[str, Any]) -> None:
         store.write(cell, result)
-        progress.update(result["status"])
+        progress.update(result["status"], cell, result.get("error"))
 
     outcome = "interrupted"
     try:
@@ -336,7 +398,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
                 runnable.append(cell)
         if runnable:
             if executor == "local":
-                run_local(runnable, on_result, jobs, max_maps)
+                run_local(runnable, on_result, jobs, max_maps, on_start=progress.start)
             else:
                 run_dask(runnable, on_result, scheduler, jobs, max_maps)
         outcome = "complete"

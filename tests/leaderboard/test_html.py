@@ -61,3 +61,71 @@ def test_figures_keep_their_aspect_ratio_in_headless_chromium(tmp_path, browser_
         for alt, nw, nh, cw, ch in sizes:
             assert cw > 0 and ch > 0, (alt, cw, ch)
             assert abs((cw / ch) / (nw / nh) - 1) < 0.02, f"{alt}: natural {nw}x{nh}, shown {cw}x{ch} at width {width}"
+
+
+def _detail_page(tmp_path: Path) -> Path:
+    hearts_a = {"h0": [0.10, 1.0], "h1": [0.20, 2.0], "h2": [0.30, None]}
+    hearts_b = {"h0": [0.05, 1.5], "h1": [0.25, 2.5], "h2": [0.10, 3.0], "h3": [0.5, 0.5]}
+    details = [{"name": n, "columns": ["ECE ↓", "CD [mm] ↓"], "directions": ["lower", "lower"], "hearts": h}
+               for n, h in (("nuts · 20 pts", hearts_a), ("spsr · 20 pts", hearts_b), ("laplace · 100 pts", {}))]
+    sec = Section(title="sparsity", headers=["rank", "method", "scenario", "ECE ↓", "CD [mm] ↓", "notes"],
+                  rows=[["1", "nuts", "20 pts", "0.2", "1.5", ""], ["2", "spsr", "20 pts", "0.225", "1.88", ""],
+                        ["—", "laplace", "100 pts", "—", "—", "1x failed: boom"]],
+                  sort_keys=[[1, "nuts", "20 pts", 0.2, 1.5, 0], [2, "spsr", "20 pts", 0.225, 1.88, 0],
+                             [None, "laplace", "100 pts", None, None, 1]], details=details, anchor="sparsity")
+    wide = tmp_path / "wide_grid.png"
+    Image.new("RGB", (1600, 700), (60, 60, 200)).save(wide)
+    sec.figures = [wide]
+    out = tmp_path / "detail.html"
+    out.write_text(render_html("board", [sec], ["suite: t"]))
+    return out
+
+
+def test_filter_expand_and_paired_comparison_in_headless_chromium(tmp_path, browser_page):
+    page = browser_page
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(_detail_page(tmp_path).as_uri())
+    visible = lambda: page.eval_on_selector_all(  # noqa: E731
+        "#table-0 tbody tr:not(.detail)", "rs => rs.filter(r => r.offsetParent !== null).map(r => r.cells[1].textContent)")
+    assert visible() == ["nuts", "spsr", "laplace"]
+    page.fill("#table-0-filter", "20 PTS")
+    assert visible() == ["nuts", "spsr"]
+    page.fill("#table-0-filter", "boom")
+    assert visible() == ["laplace"]
+    page.fill("#table-0-filter", "")
+    assert visible() == ["nuts", "spsr", "laplace"]
+    # expand: the per-heart values of the row, once; a second click closes them
+    page.click("#table-0 tbody tr[data-i='0'] button.expand")
+    detail = page.eval_on_selector_all("#table-0 tr.detail table.hearts tbody tr",
+                                       "rs => rs.map(r => Array.from(r.cells).map(c => c.textContent))")
+    assert detail == [["h0", "0.100", "1.00"], ["h1", "0.200", "2.00"], ["h2", "0.300", "—"]]
+    assert page.eval_on_selector("#table-0 tr.detail", "d => d.previousElementSibling.getAttribute('data-i')") == "0"
+    page.click("#table-0 tbody tr[data-i='0'] button.expand")
+    assert page.eval_on_selector_all("#table-0 tr.detail", "d => d.length") == 0
+    page.click("#table-0 tbody tr[data-i='2'] button.expand")
+    assert "no heart with status ok" in page.inner_text("#table-0 tr.detail")
+    page.click("#table-0 th:nth-child(4)")  # sorting closes the details and keeps one row per method
+    assert page.eval_on_selector_all("#table-0 tr.detail", "d => d.length") == 0
+    assert visible() == ["nuts", "spsr", "laplace"]
+    # paired comparison: nuts - spsr on ECE over the 3 shared hearts
+    page.click("#table-0-compare summary")
+    page.click("#table-0-compare button")
+    summary = page.inner_text("#table-0-compare .compare-summary")
+    diffs = [0.10 - 0.05, 0.20 - 0.25, 0.30 - 0.10]
+    assert page.inner_text("#table-0-compare .compare-mean") == f"{sum(diffs) / 3:.3g}"
+    lo, hi = (float(x) for x in page.inner_text("#table-0-compare .compare-ci").split(","))
+    assert min(diffs) - 1e-9 <= lo < sum(diffs) / 3 < hi <= max(diffs) + 1e-9
+    assert "3 paired hearts" in summary and "nuts · 20 pts better on 1/3 hearts" in summary
+    rows = page.eval_on_selector_all("#table-0-compare .compare-out tbody tr", "rs => rs.map(r => r.cells[0].textContent)")
+    assert rows == ["h0", "h1", "h2"]
+    page.select_option("#table-0-compare select[aria-label='column']", "1")  # CD: h2 is missing in nuts
+    page.click("#table-0-compare button")
+    assert "2 paired hearts" in page.inner_text("#table-0-compare .compare-summary")
+    page.select_option("#table-0-compare select[aria-label='row B']", "2")
+    page.click("#table-0-compare button")
+    assert "no heart has a value" in page.inner_text("#table-0-compare .compare-out")
+    # a many-panel figure takes the full width, still at its natural aspect
+    nw, nh, cw, ch = page.eval_on_selector("img", "i => [i.naturalWidth, i.naturalHeight, i.clientWidth, i.clientHeight]")
+    assert abs((cw / ch) / (nw / nh) - 1) < 0.02 and cw > 900
+    assert errors == []

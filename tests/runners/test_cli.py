@@ -245,3 +245,161 @@ def test_version_and_first_line_of_list_and_show(tmp_path, capsys):
     assert main(["show", "shape", "test-0", "--dataset", "no-such-set", "--out", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert err[0] == "loading the no-such-set dataset and the renderer..." and "no-such-set" in err[-1]
+
+
+def _two_scenario_suite(tmp_path, methods):
+    """The toy suite with two scenario conditions (n = 6 and n = 12 points)."""
+    suite = toy_suite(tmp_path, methods, reps=1)
+    text = suite.read_text().replace('[[experiments.toy.scenarios]]\nscenario = "toy-points"\n',
+                                     '[[experiments.toy.scenarios]]\nscenario = "toy-points"\nsweep = { n = [6, 12] }\n')
+    suite.write_text(text)
+    return suite
+
+
+def test_status_failed_and_show_cell(discovered, tmp_path, capsys):
+    suite = toy_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-raise"', 'method = "toy-normals"'])
+    results = tmp_path / "results"
+    args = ["--plugin", "shapeuq_testplugin", "--results", str(results)]
+    assert main(["run", str(suite), "--quiet", "--jobs", "2", *args]) == 0
+    capsys.readouterr()
+    assert main(["status", "--failed", *args]) == 0
+    out, err = capsys.readouterr()
+    lines = out.splitlines()
+    assert lines[0].split()[:3] == ["key", "status", "experiment"] and len(lines) == 5  # 2 failed, 2 skipped
+    assert [ln.split()[1] for ln in lines[1:]] == ["failed", "failed", "skipped", "skipped"]
+    assert all("RuntimeError: toy-raise always fails" in ln for ln in lines[1:3])
+    assert "needs" in lines[3] and "4 cell(s) not ok" in err
+    key = lines[1].split()[0]
+    assert main(["show", "cell", key, *args]) == 0
+    out, err = capsys.readouterr()
+    assert err.splitlines()[0].startswith(f"loading cell {key} from ")
+    assert "status: failed" in out and "traceback:" in out and "Traceback (most recent call last)" in out
+    assert "method toy-raise (toy-raise)" in out and 'method parameters: {"jitter": 0.1, "sleep_s": 0.0}' in out
+    assert "RuntimeError: toy-raise always fails" in out
+    # an ok cell: metrics with units, diagnostics, artifacts; and its picture from a refit
+    from shapeuq.runners.store import Store
+
+    with Store(results, create=False) as store:
+        ok = next(r for r in store.rows() if r["status"] == "ok")
+    png = tmp_path / "cell.png"
+    assert main(["show", "cell", ok["key"][:10], "--out", str(png), *args]) == 0
+    out, err = capsys.readouterr()
+    assert f"cell {ok['key']}" in out and "toy_abs" in out and " mm" in out and "radius" in out
+    assert "latent_samples" in out and "refitting cell" in err and f"wrote {png}" in err
+    from PIL import Image
+
+    assert Image.open(png).size[0] > 500
+    # refusals that name the fix
+    assert main(["show", "cell", key, "--out", str(tmp_path / "no.png"), *args]) == 2
+    assert "is failed (RuntimeError: toy-raise always fails); it has no reconstruction" in capsys.readouterr().err
+    assert not (tmp_path / "no.png").exists()
+    assert main(["show", "cell", "abc", *args]) == 2
+    assert "too short; give at least 6 characters" in capsys.readouterr().err
+    assert main(["show", "cell", "ffffffffffff", *args]) == 2
+    assert "no cell with key 'ffffffffffff'" in capsys.readouterr().err
+    assert main(["show", "shape", "s0", "--dataset", "toy", *args]) == 2
+    assert "show shape: give --out FILE.png" in capsys.readouterr().err
+    assert main(["status", "--failed", "--suite", "nope", *args]) == 2
+    assert "--suite 'nope' has no results" in capsys.readouterr().err
+
+
+def test_show_cell_refit_reproduces_the_stored_numbers(discovered, tmp_path):
+    """The picture's refit is the cell's fit: same seed, same radius as the stored diagnostic."""
+    from shapeuq.runners.cellview import cell_from_row, rebuild
+    from shapeuq.runners.store import Store
+
+    suite = toy_suite(tmp_path, ['method = "toy-mean"\nparams = { jitter = 2.0 }'])
+    results = tmp_path / "results"
+    assert main(["run", str(suite), "--quiet", "--plugin", "shapeuq_testplugin", "--results", str(results)]) == 0
+    with Store(results, create=False) as store:
+        rows = store.rows()
+    for row in rows:
+        _, _, rec, info = rebuild(cell_from_row(row))
+        assert info["key"] == row["key"]
+        assert rec.diagnostics["radius"] == pytest.approx(row["diagnostics"]["radius"], rel=1e-12)
+    _, _, other, info = rebuild(cell_from_row(rows[0]), "s1")  # another heart: another key and fit
+    assert info["key"] != rows[0]["key"] and other.diagnostics["radius"] != rows[0]["diagnostics"]["radius"]
+    broken = {**rows[0], "definition": {**rows[0]["definition"], "seed": 99}}
+    with pytest.raises(ValueError, match="stored definition gives key"):
+        cell_from_row(broken)
+
+
+def test_progress_in_a_log_file_names_running_and_failed_cells(discovered, tmp_path, capsys):
+    suite = toy_suite(tmp_path, ['method = "toy-mean"\nparams = { sleep_s = 0.3 }', 'method = "toy-raise"'], reps=2)
+    assert main(["run", str(suite), "--jobs", "2", "--plugin", "shapeuq_testplugin",
+                 "--results", str(tmp_path / "results")]) == 0
+    err = capsys.readouterr().err.splitlines()  # captured stderr is not a terminal: plain lines
+    assert err[0] == f"loading suite {suite} and its methods..."
+    assert err[1] == "8 cells to run on 2 worker(s)"
+    progress = [ln for ln in err if ln.startswith("cells ")]
+    assert [ln.split()[1] for ln in progress] == [f"{i}/8" for i in range(1, 9)]  # every cell for a small run
+    assert progress[-1].startswith("cells 8/8 (100%) ok=4 failed=4 timeout=0 skipped=0 remaining=0")
+    assert any("running: toy/" in ln for ln in progress[:-1])
+    failed = [ln for ln in err if ln.startswith("  failed: ")]
+    assert len(failed) == 4 and all("toy/toy-raise/s" in ln and "toy-raise always fails" in ln for ln in failed)
+    assert "\r" not in "".join(err)  # no bar redraws in a log
+
+
+def test_progress_lines_every_few_cells():
+    import io
+
+    from shapeuq.runners.execute import Progress
+
+    class Fake:
+        key, experiment, method_label, scenario_label, repetition = "k", "e", "m", "sc", 0
+
+        def __init__(self, i):
+            self.key, self.shape = f"k{i}", f"s{i}"
+
+    stream = io.StringIO()
+    prog = Progress(100, False, already=5, jobs=2, stream=stream)
+    assert stream.getvalue() == "100 cells to run (5 already done) on 2 worker(s)\n"  # at once
+    for i in range(100):
+        prog.start(Fake(i))
+        prog.update("ok", Fake(i))
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 1 + 20 and lines[1].startswith("cells 5/100 (5%)") and lines[-1].startswith("cells 100/100")
+    quiet = io.StringIO()
+    Progress(3, True, already=0, stream=quiet).update("failed", Fake(1), "boom")
+    assert quiet.getvalue() == ""
+
+
+def test_publish_ranks_per_condition_and_rewrites_the_readme_block(discovered, tmp_path, capsys, browser_page):
+    from shapeuq.leaderboard.layout import FINDINGS_BEGIN, FINDINGS_END
+
+    suite = _two_scenario_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-mean"\nlabel = "toy-mean-b"\n'
+                                           'params = { jitter = 3.0 }', 'method = "toy-truth"'])
+    results = tmp_path / "results"
+    args = ["--plugin", "shapeuq_testplugin", "--results", str(results)]
+    assert main(["run", str(suite), "--quiet", "--jobs", "2", *args]) == 0
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# project\n{FINDINGS_BEGIN}\nold\n{FINDINGS_END}\nrest\n")
+    board = tmp_path / "leaderboard"
+    capsys.readouterr()
+    assert main(["publish", "--out", str(board), *args]) == 0  # the README beside the folder has the markers
+    err = capsys.readouterr().err
+    assert err.splitlines()[0].startswith("loading the results store") and f"wrote {readme}" in err
+    text = readme.read_text()
+    assert "old" not in text and text.endswith(f"{FINDINGS_END}\nrest\n")
+    assert "[leaderboard/README.md](leaderboard/README.md); suite toyrun, 12 cells" in text
+    csv = pd.read_csv(board / "toy.csv")
+    assert set(csv["scenario"]) == {"toy-points[n=6]", "toy-points[n=12]"}
+    for _, rows in csv.groupby("scenario"):  # ranks 1, 2 within each condition; the reference unranked
+        assert sorted(rows["rank"].dropna().astype(int)) == [1, 2]
+        assert rows[rows["label"] == "toy-truth"]["rank"].isna().all()
+    assert "among the non-reference rows of the same scenario" in (board / "toy.md").read_text()
+    # --no-readme leaves it alone
+    readme.write_text(f"{FINDINGS_BEGIN}\nkeep\n{FINDINGS_END}\n")
+    assert main(["publish", "--out", str(board), "--no-readme", "--no-figures", *args]) == 0
+    assert "keep" in readme.read_text()
+    # the published page: a filter box and per-heart rows for every table, the comparison for the toy table
+    page = browser_page
+    page.goto((board / "index.html").as_uri())
+    assert page.eval_on_selector_all("input.filter", "b => b.length") == page.eval_on_selector_all(
+        "table.sortable", "t => t.length") == 1
+    page.click("#table-0 tbody tr[data-i='0'] button.expand")
+    hearts = page.eval_on_selector_all("#table-0 tr.detail table.hearts tbody tr", "rs => rs.map(r => r.cells[0].textContent)")
+    assert hearts == ["s0", "s1"]
+    page.click("#table-0-compare summary")
+    page.click("#table-0-compare button")
+    assert "2 paired hearts" in page.inner_text("#table-0-compare .compare-summary")
