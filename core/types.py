@@ -8,10 +8,14 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
+
+from shapeuq.core.timing import phase
 
 SURFACES: tuple[str, ...] = ("lv_endo", "lv_epi", "rv_endo", "rv_epi")
 NORMALS_SOURCES = ("none", "oracle", "estimated")
@@ -123,6 +127,18 @@ class Predictive:
             if np.any(self._std < 0):
                 raise ValueError("std must be non-negative")
 
+    def freeze(self) -> Predictive:
+        """Make the arrays read-only views (a cached predictive is shared by several metrics)."""
+        def readonly(arr: np.ndarray | None) -> np.ndarray | None:
+            if arr is None:
+                return None
+            view = arr.view()
+            view.setflags(write=False)
+            return view
+
+        self.samples, self._mean, self._std = readonly(self.samples), readonly(self._mean), readonly(self._std)
+        return self
+
     @classmethod
     def point(cls, values: np.ndarray) -> Predictive:
         """A point estimate (zero spread), e.g. a MAP reconstruction."""
@@ -192,19 +208,87 @@ class Reconstruction(abc.ABC):
             )
         return s
 
+    #: Keep meshes, predictives and `memo` values for reuse by the metrics of a cell (False: recompute).
+    caching: ClassVar[bool] = True
+    #: Predictives kept (least recently used dropped first); a mesh is kept per (surface, resolution).
+    PREDICTIVE_CACHE_SIZE: ClassVar[int] = 16
+
+    def _cache(self) -> dict[str, Any]:
+        # created lazily: subclasses need not call Reconstruction.__init__ for caching to work
+        cache = self.__dict__.get("_scoring_cache")
+        if cache is None:
+            cache = self.__dict__["_scoring_cache"] = {"mesh": {}, "predictive": OrderedDict(), "memo": {}}
+        return cache
+
+    def clear_cache(self) -> None:
+        """Forget cached meshes, predictives and memo values (e.g. after changing the reconstruction)."""
+        self.__dict__.pop("_scoring_cache", None)
+
     def predictive(self, points: np.ndarray, surface: int | str) -> Predictive:
-        """Distribution of the signed distance (mm) of `surface` at `points` (K, 3) in mm."""
+        """Distribution of the signed distance (mm) of `surface` at `points` (K, 3) in mm.
+
+        The same points and surface give the same (cached, read-only) Predictive while `caching`.
+        """
         s = self._check(surface)
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        pred = self._predictive(pts, s)
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        key = None
+        if self.caching:
+            key = (s, pts.shape, hashlib.sha1(pts.tobytes()).hexdigest())
+            cached = self._cache()["predictive"]
+            if key in cached:
+                cached.move_to_end(key)
+                return cached[key]
+        with phase("predictive"):
+            pred = self._predictive(pts, s)
         if len(pred) != len(pts):  # metrics would broadcast or misalign it silently
             raise ValueError(f"{type(self).__name__}._predictive returned {len(pred)} values for {len(pts)} "
                              f"points of surface {SURFACES[s]!r}; it must return one per query point")
+        if key is not None:
+            pred.freeze()
+            cached[key] = pred
+            while len(cached) > self.PREDICTIVE_CACHE_SIZE:
+                cached.popitem(last=False)
         return pred
 
     def mesh(self, surface: int | str, resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(vertices (V, 3) mm, faces (F, 3)) of the method's mean/MAP surface."""
-        return self._mesh(self._check(surface), resolution)
+        """(vertices (V, 3) mm, faces (F, 3)) of the method's mean/MAP surface (cached, read-only)."""
+        s = self._check(surface)
+        if not self.caching:
+            with phase("mesh"):
+                return self._mesh(s, resolution)
+        cached = self._cache()["mesh"]
+        key = (s, resolution)
+        if key not in cached:
+            try:
+                with phase("mesh"):
+                    v, f = self._mesh(s, resolution)
+            except (ValueError, RuntimeError) as exc:  # e.g. an empty level set: every metric gets the same error
+                cached[key] = exc
+                raise
+            v, f = np.array(v), np.array(f)  # own copies, so that nobody changes what others reuse
+            v.setflags(write=False)
+            f.setflags(write=False)
+            cached[key] = (v, f)
+        found = cached[key]
+        if isinstance(found, Exception):
+            raise found
+        return found
+
+    def share_meshes(self, other: Reconstruction) -> Reconstruction:
+        """Reuse `other`'s mesh cache (for a view of the same surfaces, e.g. the predictive in other
+        units: same meshes, other predictive); returns self."""
+        if self.caching and other.caching:
+            self._cache()["mesh"] = other._cache()["mesh"]
+        return self
+
+    def memo(self, key: Any, compute: Callable[[], Any]) -> Any:
+        """`compute()` once per hashable `key` while `caching` (metrics share derived values this way)."""
+        if not self.caching:
+            return compute()
+        memo = self._cache()["memo"]
+        if key not in memo:
+            memo[key] = compute()
+        return memo[key]
 
     @abc.abstractmethod
     def _predictive(self, points: np.ndarray, surface: int) -> Predictive:

@@ -183,6 +183,7 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
     runs = store.runs(suite)
     versions: dict[str, set[str]] = {}
     per_exp: dict[str, float] = {}
+    breakdown: dict[str, dict[str, float]] = {}
     data: set[str] = set()
     atlases: set[str] = set()
     for row in rows:
@@ -190,6 +191,10 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
             if pkg != "method":
                 versions.setdefault(pkg, set()).add(str(ver))
         per_exp[row["experiment"]] = per_exp.get(row["experiment"], 0.0) + _cell_seconds(row)
+        phases = breakdown.setdefault(row["experiment"], {})
+        for key, val in (row.get("diagnostics") or {}).items():  # time.<phase>_s of the cell
+            if key.startswith("time.") and key.endswith("_s") and isinstance(val, (int, float)):
+                phases[key[5:-2]] = phases.get(key[5:-2], 0.0) + float(val)
         d = row.get("definition") or {}
         if d.get("dataset_version"):
             data.add(f"{d['dataset']} {d['dataset_version']}")
@@ -207,6 +212,7 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
         "atlases": sorted(atlases),
         "cell_runtime_s": math.fsum(r["runtime_s"] or 0.0 for r in rows),
         "cell_seconds_per_experiment": dict(sorted(per_exp.items())),
+        "time_breakdown_per_experiment": {k: v for k, v in sorted(breakdown.items()) if v},
         "wall_s": math.fsum(r["wall_s"] or 0.0 for r in runs),
         "cells": len(rows),
         "statuses": dict(Counter(r["status"] for r in rows)),
@@ -225,9 +231,25 @@ def provenance_lines(prov: dict[str, Any]) -> list[str]:
         f"{prov['cell_runtime_s']:.1f} s in fits, {prov['cells']} cells "
         f"({', '.join(f'{n} {s}' for s, n in sorted(prov['statuses'].items()))})",
         f"- cell time per experiment (fit + scoring, summed over cells): {per or 'n/a'}",
+        *breakdown_lines(prov),
         f"- versions: {'; '.join(f'{k} {v}' for k, v in prov['versions'].items()) or 'n/a'}",
         f"- data: {', '.join(prov.get('data') or ['n/a'])}; atlas: {', '.join(prov.get('atlases') or ['n/a'])}",
     ]
+
+
+def breakdown_lines(prov: dict[str, Any]) -> list[str]:
+    """One line: per experiment, the cells' time per phase (fit, mesh, truth, predictive, ...) and shares."""
+    per = prov.get("time_breakdown_per_experiment") or {}
+    parts = []
+    for exp, phases in per.items():
+        total = phases.get("total") or sum(v for k, v in phases.items() if k != "total")
+        shown = [(k, v) for k, v in phases.items() if k != "total" and v >= 0.05]
+        text = ", ".join(f"{k} {v:.0f} s ({100 * v / total:.0f} %)" if total > 0 else f"{k} {v:.0f} s"
+                         for k, v in sorted(shown, key=lambda kv: -kv[1]))
+        parts.append(f"{exp}: {text}")
+    if not parts:
+        return []
+    return [f"- cell time by phase (summed over cells): {'; '.join(parts)}"]
 
 
 def _cell_text(row: TableRow, col: str) -> str:

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.stats import norm
 
 from shapeuq.core.registry import MetricSpec, metric
-from shapeuq.core.types import SURFACES, ObservationError, Predictive
+from shapeuq.core.types import SURFACES, ObservationError, Predictive, Reconstruction
 from shapeuq.metrics.geometry import face_normals, reconstruction_mesh, sample_surface
 
 #: The 20 nominal coverage levels q = 0.05, 0.10, ..., 1.00 of the paper (eq. 12-13).
@@ -139,9 +139,27 @@ def evaluation_points(shape, reconstruction, surface: int, points: str = "mesh_n
     gt_surface: `max_points` area-uniform points on the ground-truth surface (true SDF 0);
     gt_band:    `max_points` points offset from area-uniform ground-truth surface points along the
                 face normal by U(-band_mm, band_mm); their exact true SDF.
+    The same arguments give the same (read-only) arrays once per reconstruction (see
+    `Reconstruction.memo`), so metrics that score the same points share them and their predictive.
     """
     if points not in POINT_SETS:
         raise ValueError(f"unknown evaluation point set {points!r}; choose one of {', '.join(POINT_SETS)}")
+    memo = getattr(reconstruction, "memo", None)
+    if memo is None:  # not a Reconstruction (duck-typed): nothing to share
+        return _evaluation_points(shape, reconstruction, surface, points, band_mm, max_points, resolution, seed)
+    key = ("evaluation_points", id(shape), surface, points, float(band_mm), max_points, resolution, seed)
+    return memo(key, lambda: _readonly(*_evaluation_points(shape, reconstruction, surface, points, band_mm,
+                                                           max_points, resolution, seed)))
+
+
+def _readonly(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for arr in arrays:
+        arr.setflags(write=False)
+    return arrays
+
+
+def _evaluation_points(shape, reconstruction, surface: int, points: str, band_mm: float,
+                       max_points: int | None, resolution: int | None, seed: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(np.random.SeedSequence([seed, surface, POINT_SETS.index(points)]))
     if points == "mesh_nodes":
         nodes = reconstruction_mesh(reconstruction, surface, resolution)[0]
@@ -231,5 +249,8 @@ def calibration_distance(shape, observation, reconstruction, **options) -> dict[
     in_units = getattr(reconstruction, "in_units", None)
     if in_units is None:
         raise ObservationError("the reconstruction has no implicit field to convert to distance units")
-    out = calibration(shape, observation, in_units("distance"), **options)
+    converted = in_units("distance")
+    if isinstance(converted, Reconstruction) and isinstance(reconstruction, Reconstruction):
+        converted.share_meshes(reconstruction)  # same fields, same level sets: mesh them once
+    out = calibration(shape, observation, converted, **options)
     return {"ece_dist": out["ece"], "crps_dist_mm": out["crps_mm"], "sharpness90_dist_mm": out["sharpness90_mm"]}

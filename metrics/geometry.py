@@ -228,7 +228,10 @@ def geometry(shape, observation, reconstruction, *, n_points: int = DEFAULT_N_PO
         cds.append(dist.cd)
         hds.append(dist.hd)
         hd95s.append(dist.hd95)
-        node_err.append(np.abs(shape.sdf(rec[0], s)))
+        nodes = rec[0]
+        truth = (reconstruction.memo(("truth_at_mesh_nodes", id(shape), s, resolution), lambda: shape.sdf(nodes, s))
+                 if hasattr(reconstruction, "memo") else shape.sdf(nodes, s))
+        node_err.append(np.abs(truth))
     out["cd_mm"] = float(np.mean(cds))
     out["hd_mm"] = float(np.mean(hds))
     out["hd95_mm"] = float(np.mean(hd95s))

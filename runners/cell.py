@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core import registry as core
+from shapeuq.core import timing
 from shapeuq.core.types import Context, MethodUnavailable, ObservationError
 from shapeuq.metrics.geometry import EmptyMeshError
 from shapeuq.runners import registry as discovery
@@ -116,15 +117,36 @@ def base_result(cell: Cell, status: str, error: str | None = None, **extra: Any)
     return result
 
 
-def run_cell(cell: Cell) -> dict[str, Any]:
-    """Run the cell and return its result; exceptions become `failed` with the traceback."""
+def _time_truth(shape: Any) -> Any:
+    """Charge the shape's exact-SDF queries to the `truth` phase (wherever they are made)."""
+    for name in ("sdf", "sdf_all"):
+        fn = getattr(shape, name, None)
+        if callable(fn):
+            try:
+                setattr(shape, name, timing.timed("truth")(fn))
+            except (AttributeError, TypeError):  # a frozen or slotted shape: its queries stay uncharged
+                return shape
+    return shape
+
+
+def run_cell(cell: Cell, import_s: float = 0.0) -> dict[str, Any]:
+    """Run the cell and return its result; exceptions become `failed` with the traceback.
+
+    The diagnostics of a finished cell hold its time breakdown (`time.<phase>_s`, see
+    `shapeuq.core.timing`); `import_s` is the worker's import time for the cell before this call,
+    charged to `overhead`.
+    """
     started = now()
     result = base_result(cell, "failed", started_at=started)
+    clock = timing.start()
+    clock.add("overhead", import_s)
     try:
         prepare(cell)
         reset_peak_rss()
-        shape = core.DATASETS.get(cell.dataset).load(cell.shape)
-        observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
+        with timing.phase("truth"):
+            shape = _time_truth(core.DATASETS.get(cell.dataset).load(cell.shape))
+        with timing.phase("scenario"):
+            observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
         cls = core.METHODS.get(cell.method)
         method = cls(cls.make_params(cell.params))
         try:
@@ -138,7 +160,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
             result.update(status="skipped", error=f"{type(exc).__name__}: {exc}")
             return result
         t0 = time.perf_counter()
-        reconstruction = method.fit(observation, context)
+        with timing.phase("fit"):
+            reconstruction = method.fit(observation, context)
         runtime = time.perf_counter() - t0
         # the harness's own measurements join the diagnostics before scoring, so `cost` sees them
         reconstruction.diagnostics.update(runtime_s=runtime, peak_rss_mb=peak_rss_mb())
@@ -149,7 +172,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         for name in cell.metrics:
             fn = core.METRIC_FUNCTIONS.get(name)
             try:
-                values = fn(shape, observation, reconstruction, **cell.metric_options.get(name, {}))
+                with timing.phase("metrics"):
+                    values = fn(shape, observation, reconstruction, **cell.metric_options.get(name, {}))
             except ObservationError:
                 continue  # surface not covered: its columns stay missing
             except EmptyMeshError as exc:  # the method produced no surface: say so, score the rest
@@ -172,6 +196,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
             if isinstance(val, float) and not math.isfinite(val):
                 raise ValueError(f"returned {_nonfinite(val)} in diagnostic {name!r} of method {cell.method!r}")
         diagnostics.update(metrics_s=time.perf_counter() - t1)
+        diagnostics.update(clock.diagnostics())
         diagnostics.update({f"metric_error.{name}": msg for name, msg in metric_errors.items()})
         artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
         artifacts.update(metric_arrays)
@@ -184,6 +209,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     except Exception:  # noqa: BLE001 - a failing cell is recorded, the run goes on
         result.update(status="failed", error=traceback.format_exc(limit=30))
     finally:
+        timing.stop()
         result["versions"] = {"method": cell.method_version, **package_versions()}
         result["finished_at"] = now()
     return result

@@ -88,6 +88,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_estimate(args: argparse.Namespace) -> int:
+    _log(f"loading suite {args.suite} and the measured cells in {args.source}...")
+    from shapeuq.runners.estimate import estimate, report, startup_seconds
+    from shapeuq.runners.store import Store
+    from shapeuq.runners.suite import load_suite
+
+    _discover(args)
+    suite = load_suite(args.suite)
+    with Store(args.source, create=False) as store:
+        rows = store.rows()
+    est = estimate(suite.select(only=_split(args.only)), rows)
+    workers = sorted(set(args.workers or [2, 64]))
+    for line in report(est, suite.name, workers, startup_seconds(rows)):
+        print(line)
+    return 0
+
+
 def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -391,6 +408,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh", action="store_true", help="recompute cells that are already ok")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("estimate", parents=[common], help="estimate a suite's cost from measured cell times",
+                       description="Estimate the core-hours and wall time of a suite from the per-cell "
+                                   "(per-phase) times measured in a results store.")
+    p.add_argument("suite", help="suite name (runners/suites/NAME.toml) or path to a .toml file")
+    p.add_argument("--from", dest="source", default=DEFAULT_RESULTS, metavar="DIR",
+                   help=f"results directory with the measured cells (default: {DEFAULT_RESULTS}/)")
+    p.add_argument("--workers", type=positive_int, action="append", metavar="N",
+                   help="worker count to schedule on (repeatable; default: 2 and 64)")
+    p.add_argument("--only", metavar="EXPERIMENT[,...]", help="estimate only these experiments")
+    p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser("status", parents=[common, results], help="cell counts per experiment and status",
                        description="Cell counts per suite, experiment and status; with --failed, one line per "

@@ -216,12 +216,14 @@ def main(read_fd: int, write_fd: int) -> None:
             return  # the parent is gone
         if cell is None:
             return
+        t0 = time.perf_counter()
         try:
             prepare(cell)
         except Exception:  # noqa: BLE001 - run_cell imports again and records the traceback
             pass
+        import_s = time.perf_counter() - t0  # the first cell of a worker pays its imports
         tx.send(("started", cell.key))
-        result = run_cell(cell)
+        result = run_cell(cell, import_s=import_s)
         done += 1
         worker = {"worker_maps": map_count(), "worker_pid": os.getpid(), "worker_cell": done}
         result["diagnostics"].update(worker)

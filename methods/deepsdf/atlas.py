@@ -23,6 +23,22 @@ from shapeuq.methods.deepsdf.network import SDFNet
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 NAMED = ("tiny", "default", "paper")
 _CHUNK_FLOATS = 1 << 22  # hidden activations per batch in numpy evaluation (~16 MB of float32)
+_JAX_ROWS = 1 << 13  # (latent, point) pairs per jitted batch: 8 MB of activations at width 256 stay in cache
+ENGINES = ("auto", "jax", "torch")
+
+
+def _pow2_floor(n: float) -> int:
+    return 1 << max(0, int(np.floor(np.log2(max(n, 1)))))
+
+
+def _pow2_ceil(n: int) -> int:
+    return 1 << max(0, int(np.ceil(np.log2(max(n, 1)))))
+
+
+def jax_chunk(n_points: int, n_latents: int, rows: int = _JAX_ROWS) -> int:
+    """Points per jitted batch: a power of two (few distinct compiles), about `rows` / `n_latents`,
+    but no larger than needed for `n_points` (small queries are not padded to a full batch)."""
+    return max(1, min(_pow2_floor(rows / max(n_latents, 1)), _pow2_ceil(n_points)))
 
 
 def ledoit_wolf(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -99,8 +115,17 @@ class Atlas:
         x = (points_mm.to(torch.float32) - self._center_t) / self.scale
         return self.scale * self.net(x, z.to(torch.float32))
 
-    def sdf_mm_numpy(self, points_mm: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Like `sdf_mm_torch` for numpy inputs, evaluated in memory-bounded chunks of points."""
+    def sdf_mm_numpy(self, points_mm: np.ndarray, z: np.ndarray, engine: str = "auto") -> np.ndarray:
+        """Like `sdf_mm_torch` for numpy inputs: (K, 4) for z (D,), (B, K, 4) for z (B, D), float32.
+
+        engine "jax" (what "auto" picks when JAX is installed) evaluates every latent against
+        fixed-size batches of points in one jitted XLA program (`sdf_mm_jax_batched`); "torch"
+        runs the torch network in memory-bounded chunks. Both compute the same float32 network.
+        """
+        if engine not in ENGINES:
+            raise ValueError(f"unknown atlas engine {engine!r}; choose one of {', '.join(ENGINES)}")
+        if engine == "jax" or (engine == "auto" and _has_jax()):
+            return self.sdf_mm_jax_batched(points_mm, z)
         pts = np.asarray(points_mm, dtype=np.float32).reshape(-1, 3)
         zt = torch.as_tensor(np.asarray(z, dtype=np.float32))
         b = 1 if zt.ndim == 1 else zt.shape[0]
@@ -112,6 +137,50 @@ class Atlas:
         if not out:
             return np.zeros((0, self.n_surfaces) if zt.ndim == 1 else (b, 0, self.n_surfaces), np.float32)
         return np.concatenate(out, axis=-2)
+
+    def _jax_program(self):
+        program = self.__dict__.get("_jax_sdf_program")
+        if program is None:
+            import jax
+            import jax.numpy as jnp
+
+            coord_dim = self.net.arch.coord_dim
+            center = np.asarray(self.center, dtype=np.float32)
+            scale = np.float32(self.scale)
+
+            def sdf(params, pts, z):
+                x = (pts - jnp.asarray(center)) / scale
+                return scale * jax_forward(params, x, z, coord_dim)
+
+            program = self.__dict__["_jax_sdf_program"] = jax.jit(sdf)
+        return program
+
+    def sdf_mm_jax_batched(self, points_mm: np.ndarray, z: np.ndarray, rows: int = _JAX_ROWS) -> np.ndarray:
+        """`sdf_mm_numpy` through one jitted JAX program: all latents x `jax_chunk` points per call.
+
+        The last batch of points is padded to the batch size, so a process compiles one program per
+        (batch size, number of latents) and reuses it for every query of any length.
+        """
+        import jax
+
+        pts = np.asarray(points_mm, dtype=np.float32).reshape(-1, 3)
+        zz = np.asarray(z, dtype=np.float32)
+        if zz.ndim not in (1, 2) or zz.shape[-1] != self.latent_dim:
+            raise ValueError(f"z must have shape ({self.latent_dim},) or (B, {self.latent_dim}), got {zz.shape}")
+        b = 1 if zz.ndim == 1 else zz.shape[0]
+        k = len(pts)
+        if k == 0:
+            return np.zeros((0, self.n_surfaces) if zz.ndim == 1 else (b, 0, self.n_surfaces), np.float32)
+        chunk = jax_chunk(k, b, rows)
+        n_chunks = -(-k // chunk)
+        padded = np.empty((n_chunks * chunk, 3), np.float32)
+        padded[:k] = pts
+        padded[k:] = pts[-1]
+        program = self._jax_program()
+        zj = jax.numpy.asarray(zz)
+        outs = [program(self.jax_params, padded[i * chunk:(i + 1) * chunk], zj) for i in range(n_chunks)]
+        out = np.concatenate([np.asarray(o) for o in outs], axis=-2)
+        return out[..., :k, :]
 
     def jax_sdf_mm(self, points_mm, z):
         """Pure-JAX twin of `sdf_mm_torch` (jit-able, differentiable in z), same outputs in float32."""
@@ -189,6 +258,15 @@ class Atlas:
         return verts + bounds[0], faces.astype(np.int64)
 
 
+@functools.lru_cache(maxsize=1)
+def _has_jax() -> bool:
+    try:
+        import jax  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def resolve(name_or_path: str | Path) -> Path:
     """Path of a named checkpoint ("tiny", "default", "paper") or of a given file."""
     if str(name_or_path) in NAMED:
@@ -223,7 +301,9 @@ def check_cohort(meta: dict[str, Any], path: Path, name: str) -> None:
 @functools.lru_cache(maxsize=8)
 def _load(path: str) -> Atlas:
     net, latents, meta, _ = load_checkpoint(path)
-    return Atlas(net, latents, meta, name=Path(path).stem)
+    atlas = Atlas(net, latents, meta, name=Path(path).stem)
+    atlas.path = Path(path)  # the checkpoint file: files kept beside it (misfit models) are found from here
+    return atlas
 
 
 def load_atlas(name_or_path: str | Path = "default", allow_other_cohort: bool = False) -> Atlas:

@@ -1,0 +1,70 @@
+"""The per-cell time breakdown: exclusive phases that add up, in every ok row; the estimate's pieces."""
+
+import time
+
+import pytest
+from harness_helpers import TOY_SUITE
+
+from shapeuq.core import timing
+from shapeuq.core.timing import PHASES
+from shapeuq.runners.cell import run_cell
+from shapeuq.runners.estimate import fit_work, makespan
+from shapeuq.runners.suite import load_suite
+
+
+def test_nested_phases_are_exclusive_and_add_up():
+    clock = timing.start()
+    try:
+        with timing.phase("fit"):
+            time.sleep(0.02)
+            with timing.phase("mesh"):
+                time.sleep(0.03)
+            time.sleep(0.01)
+        clock.add("overhead", 0.5)
+    finally:
+        timing.stop()
+    diag = clock.diagnostics()
+    assert 0.03 <= diag["time.mesh_s"] < 0.03 + 0.02 + 0.01  # the inner block only
+    assert 0.03 <= diag["time.fit_s"] < 0.03 + 0.03  # the outer block without the inner one
+    assert diag["time.overhead_s"] >= 0.5
+    assert diag["time.total_s"] == pytest.approx(sum(diag[f"time.{p}_s"] for p in PHASES))
+
+
+def test_phase_without_a_breakdown_does_nothing():
+    assert timing.current() is None
+    with timing.phase("fit"):
+        pass
+    assert timing.current() is None
+
+
+def test_ok_rows_carry_a_breakdown_that_sums_to_the_total(discovered):
+    cells = [c for c in load_suite(str(TOY_SUITE)).cells if c.method_label in ("toy-mean", "toy-truth")]
+    assert cells
+    for cell in cells:
+        result = run_cell(cell, import_s=0.25)
+        assert result["status"] == "ok", result["error"]
+        d = result["diagnostics"]
+        parts = [d[f"time.{p}_s"] for p in PHASES]
+        assert all(v >= 0 for v in parts)
+        assert d["time.total_s"] == pytest.approx(sum(parts))
+        assert d["time.overhead_s"] >= 0.25  # the worker's imports count as overhead
+        assert d["time.fit_s"] == pytest.approx(result["runtime_s"], abs=0.05)
+        assert d["time.total_s"] >= d["metrics_s"]
+    assert timing.current() is None  # run_cell leaves no breakdown running
+
+
+def test_fit_work_scales_with_iterations_and_points():
+    base = fit_work("nuts", {"chains": 2, "warmup": 50, "samples": 100}, {"n": 100})
+    assert fit_work("nuts", {"chains": 20, "warmup": 100, "samples": 500}, {"n": 200}) == pytest.approx(
+        base * 10 * 4 * 2)
+    assert fit_work("spsr", {"grid": 64}, {}) == 8 * fit_work("spsr", {"grid": 32}, {})
+    assert fit_work("oracle", {}, {"n": 100}) == 1.0
+
+
+def test_makespan_is_a_list_schedule():
+    assert makespan([1, 1, 2], 2) == 2  # longest first (in the given order it would be 3)
+    assert makespan([3, 3, 2, 2], 2) == 5
+    assert makespan([5, 1, 1], 64) == 5
+    assert makespan([1, 1], 1, startup_s=2) == 4
+    with pytest.raises(ValueError):
+        makespan([1], 0)
