@@ -89,26 +89,35 @@ def reliability(rows: list[dict]) -> dict[str, np.ndarray]:
     return groups
 
 
-def calibration_curves(rows: list[dict], out: Path, title: str) -> Path | None:
-    """Reliability diagram of one condition: AC(q) against q per method (mean over hearts), with a
-    band over the hearts (the range of the per-heart curves) and the ideal diagonal."""
-    groups = reliability(rows)
-    if not groups:
+def calibration_curves(rows: list[dict], out: Path, title: str, max_cols: int = 3) -> Path | None:
+    """Reliability diagrams, one panel per condition (never pooled): AC(q) against q per method
+    (mean over hearts), with a band over the hearts (the range of the per-heart curves) and the
+    ideal diagonal; colours follow the method across panels."""
+    panels = {c: reliability(rs) for c, rs in conditions(rows).items()}
+    panels = {c: g for c, g in panels.items() if g}
+    if not panels:
         return None
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.0, 4.4))
-    ax.plot([0, 1], [0, 1], "k--", lw=1, label="ideal")
+    cols = min(len(panels), max_cols)
+    nrows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5.0 * cols, 4.6 * nrows), squeeze=False)
     reference = {_label(r) for r in rows if r.get("reference")}
-    colours = plt.get_cmap("tab20").colors  # one colour per curve (tab10 repeats after ten)
-    for i, (m, h) in enumerate(groups.items()):
-        c = colours[i % len(colours)]
-        ax.plot(LEVELS, h.mean(axis=0), marker="o", ms=3, lw=1.3, color=c,
-                ls=":" if m in reference else "-", label=f"{m} ({len(h)} hearts)")
-        if len(h) > 1:
-            ax.fill_between(LEVELS, h.min(axis=0), h.max(axis=0), color=c, alpha=0.15, lw=0)
-    ax.set(xlabel="nominal level q", ylabel="achieved coverage AC(q)", xlim=(0, 1.02), ylim=(0, 1.02),
-           title=f"{title}\nreliability (band: range over hearts)")
-    ax.legend(fontsize=6.5, loc="upper left")
+    colours = plt.get_cmap("tab20").colors  # one colour per method (tab10 repeats after ten)
+    methods = list(dict.fromkeys(m for g in panels.values() for m in g))
+    for ax, (cond, groups) in zip(axes.ravel(), panels.items()):
+        ax.plot([0, 1], [0, 1], "k--", lw=1, label="ideal")
+        for m, h in groups.items():
+            c = colours[methods.index(m) % len(colours)]
+            ax.plot(LEVELS, h.mean(axis=0), marker="o", ms=3, lw=1.3, color=c,
+                    ls=":" if m in reference else "-", label=f"{m} ({len(h)} hearts)")
+            if len(h) > 1:
+                ax.fill_between(LEVELS, h.min(axis=0), h.max(axis=0), color=c, alpha=0.15, lw=0)
+        ax.set(xlabel="nominal level q", ylabel="achieved coverage AC(q)", xlim=(0, 1.02), ylim=(0, 1.02),
+               title=cond)
+        ax.legend(fontsize=6.5, loc="upper left")
+    for extra in axes.ravel()[len(panels):]:
+        extra.set_visible(False)
+    fig.suptitle(f"{title}: reliability per condition (band: range over hearts)")
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

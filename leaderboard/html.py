@@ -46,6 +46,7 @@ tr.reference td{color:#5b6275;font-style:italic}
 img{max-width:100%;height:auto;border:1px solid #e4e6ee;margin:.4rem 0}
 .figs{display:flex;flex-wrap:wrap;gap:.6rem;align-items:flex-start}.figs img{max-width:48%;height:auto}
 .figs img.wide{max-width:100%}
+caption{text-align:left;caption-side:top}
 .tools{font-size:.82rem;margin:.6rem 0 .2rem;display:flex;flex-wrap:wrap;gap:.5rem;align-items:center}
 .tools input.filter{padding:.2rem .4rem;min-width:16em}
 button.expand{border:1px solid #c5cad8;background:#fff;border-radius:3px;cursor:pointer;font-size:.75rem;
@@ -82,12 +83,12 @@ function heartTable(det){
 document.querySelectorAll('table.sortable').forEach(function(t){
   var keys = JSON.parse(t.getAttribute('data-keys'));
   var details = JSON.parse(t.getAttribute('data-details') || 'null');
-  t.querySelectorAll('thead th').forEach(function(th, col){
+  t.tHead.querySelectorAll('th').forEach(function(th, col){
     th.addEventListener('click', function(){
       closeDetails(t);
       var body = t.tBodies[0], rows = Array.prototype.slice.call(body.rows);
       var asc = !th.classList.contains('asc');
-      t.querySelectorAll('thead th').forEach(function(h){h.classList.remove('asc','desc');});
+      t.tHead.querySelectorAll('th').forEach(function(h){h.classList.remove('asc','desc');});
       th.classList.add(asc ? 'asc' : 'desc');
       rows.sort(function(a, b){
         var x = keys[+a.getAttribute('data-i')][col], y = keys[+b.getAttribute('data-i')][col];
@@ -183,6 +184,7 @@ def _table(sec: Section, index: int) -> str:
                  for d in sec.details]
         extra = f' data-details="{html.escape(json.dumps(clean), quote=True)}"'
     return (f'<table class="sortable" id="table-{index}" data-keys="{data_keys}"{extra}>'
+            f"<caption>{_tools(sec, index)}</caption>"
             f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")
 
 
@@ -222,7 +224,6 @@ def render_html(title: str, sections: list[Section], provenance: list[str], intr
     ) + "</nav>")
     for i, sec in enumerate(sections):
         parts.append(f"<h2 id='{html.escape(sec.anchor or f'sec-{i}')}'>{html.escape(sec.title)}</h2>")
-        parts.append(_tools(sec, i))
         parts.append(_table(sec, i))
         if sec.notes:
             parts.append("<div class='notes'>" + "".join(f"<p>{html.escape(n)}</p>" for n in sec.notes) + "</div>")

@@ -323,8 +323,7 @@ def write_csv(table: Table, path: Path) -> None:
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
     ok = [r for r in rows if r["status"] == "ok"]
-    made = figs.per_condition(ok, out, f"{exp}_calibration", lambda rs, p, c: figs.calibration_curves(
-        rs, p, f"{exp}: {c}"))
+    made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]  # a panel per condition
     if exp in ("samplers", "baselines", "noise"):
         made += figs.per_condition(ok, out, f"{exp}_ac_boxplots", lambda rs, p, c: figs.ac_boxplots(
             rs, p, f"{exp}: {c}"))

@@ -343,14 +343,15 @@ class Progress:
             self.running.pop(cell.key, None)
         if self.quiet:
             return
+        if status != "ok" and cell is not None:  # a line of its own, above the bar on a terminal
+            lines = [ln.strip() for ln in (error or "").splitlines() if ln.strip()]
+            text = f"  {status}: {cell_name(cell)} ({(lines[-1] if lines else 'no reason')[:160]})"
+            self.bar.write(text, file=self.stream) if self.bar is not None else self._line(text)
         if self.bar is not None:
             self._postfix()
             self.bar.update(1)
             return
         done = sum(self.counts.values())
-        if status != "ok" and cell is not None:
-            lines = [ln.strip() for ln in (error or "").splitlines() if ln.strip()]
-            self._line(f"  {status}: {cell_name(cell)} ({(lines[-1] if lines else 'no reason')[:160]})")
         if done % self.every == 0 or done == self.total:
             elapsed = time.monotonic() - self.t0
             eta = f", about {elapsed / done * (self.total - done):.0f} s left" if done < self.total else ""

@@ -52,9 +52,10 @@ def test_each_condition_gets_its_own_figure_and_its_own_rows(tmp_path):
 
 def test_publish_figures_split_noise_levels_and_normals(tmp_path):
     made = _figures("noise", rows_two_conditions(), tmp_path, lambda d: None)
-    names = sorted(p.name for p in made)
-    assert names == ["noise_ac_boxplots_sigma-0.5.png", "noise_ac_boxplots_sigma-3.0.png",
-                     "noise_calibration_sigma-0.5.png", "noise_calibration_sigma-3.0.png"]
+    names = sorted(p.name for p in made)  # the reliability diagrams: one file, a panel per condition
+    assert names == ["noise_ac_boxplots_sigma-0.5.png", "noise_ac_boxplots_sigma-3.0.png", "noise_calibration.png"]
+    w, h = Image.open(tmp_path / "noise_calibration.png").size
+    assert w > 1.8 * h  # two panels side by side
     assert figs.slug("surface_points[normals=oracle]") == "normals-oracle" and figs.slug("lv_only") == "lv-only"
 
 

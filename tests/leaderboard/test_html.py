@@ -129,3 +129,37 @@ def test_filter_expand_and_paired_comparison_in_headless_chromium(tmp_path, brow
     nw, nh, cw, ch = page.eval_on_selector("img", "i => [i.naturalWidth, i.naturalHeight, i.clientWidth, i.clientHeight]")
     assert abs((cw / ch) / (nw / nh) - 1) < 0.02 and cw > 900
     assert errors == []
+
+
+def test_published_figures_keep_their_aspect_in_headless_chromium(tmp_path, browser_page):
+    """The leaderboard's own figures (reliability panels, AC grids, cost) shown at natural aspect."""
+    import numpy as np
+
+    from shapeuq.leaderboard import figures as figs
+
+    rows = []
+    for k, method in enumerate(("laplace", "nuts", "hmc", "spsr", "bssd", "oracle")):
+        for cond in ("surface_points[normals=oracle]", "surface_points[normals=estimated]"):
+            for heart in ("h0", "h1", "h2"):
+                ac = np.clip(figs.LEVELS ** (1 + 0.1 * k), 0, 1)
+                rows.append({"method": method, "method_label": method, "scenario": "surface_points",
+                             "scenario_label": cond, "shape": heart, "reference": method == "oracle",
+                             "params": {"samples": 50 * (k + 1)}, "runtime_s": 1.0 + k, "artifacts": {},
+                             "metrics": {**dict(zip(figs.AC_COLUMNS, ac)), "ece": 0.05 * k, "ess_per_s": 10.0 + k,
+                                         "grad_evals": 100 * (k + 1)}})
+    made = [figs.calibration_curves(rows, tmp_path / "calibration.png", "baselines")]
+    made += figs.per_condition(rows, tmp_path, "ac", lambda rs, p, c: figs.ac_boxplots(rs, p, c))
+    made.append(figs.cost_figure(rows, tmp_path / "cost.png"))
+    sec = Section(title="baselines", headers=["method"], rows=[["x"]], figures=made)
+    page_path = tmp_path / "figs.html"
+    page_path.write_text(render_html("board", [sec], []))
+    page = browser_page
+    for width in (1300, 800):
+        page.set_viewport_size({"width": width, "height": 900})
+        page.goto(page_path.as_uri())
+        page.wait_for_function("Array.from(document.images).every(i => i.complete && i.naturalWidth > 0)")
+        sizes = page.eval_on_selector_all("img", "imgs => imgs.map(i => [i.alt, i.naturalWidth, i.naturalHeight, "
+                                                 "i.clientWidth, i.clientHeight])")
+        assert len(sizes) == 4
+        for alt, nw, nh, cw, ch in sizes:
+            assert abs((cw / ch) / (nw / nh) - 1) < 0.02, f"{alt}: natural {nw}x{nh}, shown {cw}x{ch} at {width}"

@@ -363,6 +363,19 @@ def test_progress_lines_every_few_cells():
     Progress(3, True, already=0, stream=quiet).update("failed", Fake(1), "boom")
     assert quiet.getvalue() == ""
 
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    bar = Progress(3, False, already=0, stream=term)
+    bar.start(Fake(0))
+    bar.start(Fake(1))
+    assert "running: e/m/s0/sc, e/m/s1/sc" in term.getvalue()  # drawn at once, before any cell finished
+    bar.update("failed", Fake(1), "Traceback ...\nRuntimeError: boom")
+    bar.close()
+    assert "\r" in term.getvalue() and "  failed: e/m/s1/sc (RuntimeError: boom)\n" in term.getvalue()
+
 
 def test_publish_ranks_per_condition_and_rewrites_the_readme_block(discovered, tmp_path, capsys, browser_page):
     from shapeuq.leaderboard.layout import FINDINGS_BEGIN, FINDINGS_END
