@@ -180,3 +180,29 @@ def sparsity(shape: Shape, rng: np.random.Generator, level: int = 1, sigma: floa
     params = dict(level=level, sigma=sigma, normals=normals, normal_noise_deg=normal_noise_deg, y_max=cut)
     return make_observation(shape, rng, pts[order], lab[order], nrm[order], sigma, normals, normal_noise_deg,
                             "sparsity", params)
+
+
+@scenario("implicit_points")
+@constraints(n={"min": 1}, surfaces={"choices": (*range(len(SURFACES)), *SURFACES)}, sigma={"min": 0.0})
+def implicit_points(shape: Shape, rng: np.random.Generator, n: int = 100, surfaces: list = [0, 1, 2, 3],  # noqa: B006
+                    sigma: float = 1.0) -> Observation:
+    """n area-uniform points on the chosen surfaces whose targets carry the noise instead of the
+    positions: s_k = SDF_true(x_k)_{j_k} + N(0, sigma^2), the paper's likelihood (eq. 7) taken
+    literally. On a heart's meshes SDF_true(x_k) = 0; on an atlas's own shape (dataset `atlas-*`)
+    it is S(x_k, z*), so that the observations come from the model the samplers assume."""
+    if n < 1:
+        raise ValueError(f"implicit_points needs n >= 1, got {n}")
+    if sigma < 0:
+        raise ValueError(f"sigma must be non-negative, got {sigma}")
+    idx = sorted({surface_index(s) for s in surfaces})
+    if not idx:
+        raise ValueError(f"surfaces must name at least one of {', '.join(SURFACES)}")
+    counts = allocate(int(n), np.array([shape.area(s) for s in idx]))
+    pts, _, lab = _sample(shape, rng, dict(zip(idx, counts.tolist())))
+    sdf = np.empty(len(pts))
+    for s in idx:
+        on = lab == s
+        sdf[on] = shape.sdf(pts[on], s)
+    sdf = sdf + rng.normal(scale=sigma, size=len(pts)) if sigma > 0 else sdf
+    return Observation(points=pts, surface=lab, sdf=sdf, shape_id=shape.id, scenario="implicit_points",
+                       params=dict(n=int(n), surfaces=idx, sigma=float(sigma)), true_points=pts.copy())

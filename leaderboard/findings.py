@@ -38,22 +38,27 @@ def _trend(xs, ys) -> tuple[float, float]:
 
 def sparsity(rows) -> Finding:
     claim = "error and posterior std fall as points are added"
-    ok = [r for r in _ok(rows, "sparsity") if "level" in r["scenario_params"]]
-    pts = [(r["scenario_params"]["level"], r["metrics"].get("abs_sdf_nodes_mm"), r["metrics"].get("mean_std_mm"))
-           for r in ok]
-    pts = [p for p in pts if p[1] is not None and p[2] is not None]
-    if len({p[0] for p in pts}) < 3:
-        return Finding("sparsity", claim, "not enough cells", f"{len(pts)} cells with errors")
-    lv, err, std = (np.array(c, float) for c in zip(*pts))
-    r_err, _ = _trend(lv, err)
-    r_std, _ = _trend(lv, std)
-    means = ", ".join(f"{20 * int(v)} pts: {err[lv == v].mean():.2f} mm / {std[lv == v].mean():.2f} mm"
-                      for v in np.unique(lv))
-    verdict = ("agrees" if max(r_err, r_std) <= -0.3 else
-               "partly agrees (weak trend)" if r_err < 0 and r_std < 0 else "disagrees")
-    return Finding("sparsity", claim, verdict,
-                   f"Spearman rho(points, |SDF| at nodes) = {r_err:.2f}, rho(points, std) = {r_std:.2f}; "
-                   f"mean error / std per level: {means}.")
+    by_label = defaultdict(list)
+    for r in _ok(rows, "sparsity"):
+        m = r["metrics"]
+        if "level" in r["scenario_params"] and m.get("abs_sdf_nodes_mm") is not None and m.get("mean_std_mm") is not None:
+            by_label[r["method_label"]].append((r["scenario_params"]["level"], m["abs_sdf_nodes_mm"], m["mean_std_mm"]))
+    by_label = {k: v for k, v in by_label.items() if len({p[0] for p in v}) >= 3}
+    if not by_label:
+        return Finding("sparsity", claim, "not enough cells", "fewer than 3 sparsity levels with errors")
+    parts, verdicts = [], []
+    for label, pts in by_label.items():
+        lv, err, std = (np.array(c, float) for c in zip(*pts))
+        r_err, _ = _trend(lv, err)
+        r_std, _ = _trend(lv, std)
+        means = ", ".join(f"{20 * int(v)} pts: {err[lv == v].mean():.2f} / {std[lv == v].mean():.2f} mm"
+                          for v in np.unique(lv))
+        verdicts.append("agrees" if max(r_err, r_std) <= -0.3 else
+                        "partly agrees (weak trend)" if r_err < 0 and r_std < 0 else "disagrees")
+        parts.append(f"{label}: Spearman rho(points, |SDF| at nodes) = {r_err:.2f}, rho(points, std) = {r_std:.2f} "
+                     f"(mean error / std per level: {means})")
+    verdict = verdicts[0] if len(set(verdicts)) == 1 else "partly agrees"
+    return Finding("sparsity", claim, verdict, "; ".join(parts) + ".")
 
 
 def samplers(rows) -> Finding:
@@ -110,10 +115,99 @@ def baselines(rows) -> Finding:
     return Finding("baselines", claim, verdict, "; ".join(parts) + ".")
 
 
-CHECKS = (sparsity, samplers, noise, baselines)
+DEEPSDF = (*SAMPLERS, "nuts-numpyro-warm", "deepsdf-map")
+# the goals a calibrated and localising UQ method should reach on the healthy hearts
+GOAL_ECE, GOAL_SPEARMAN, GOAL_AUSE_SHARE = 0.05, 0.4, 0.5
+CONTROL_ECE, CONTROL_REPLICATES = 0.03, 6
+OOD_STD_RATIO = 1.5
+
+
+def wellspecified(rows) -> Finding:
+    from shapeuq.leaderboard.control import control_summary
+
+    claim = (f"with data from the atlas itself, every sampler's coverage pooled over >= {CONTROL_REPLICATES} "
+             f"replicates is calibrated (ECE <= {CONTROL_ECE})")
+    summary = control_summary(rows)
+    if not summary:
+        return Finding("wellspecified", claim, "not enough cells", "no control cell finished")
+    enough = [c for c in summary if c.replicates >= CONTROL_REPLICATES]
+    good = [c for c in enough if c.pooled_ece <= CONTROL_ECE]
+    verdict = ("not enough cells" if not enough else "agrees" if len(good) == len(summary) else
+               "partly agrees" if good else "disagrees")
+    text = ", ".join(f"{c.label} {c.pooled_ece:.3f} ({c.replicates} replicates; one replicate {c.mean_ece:.3f}, "
+                     f"floor {c.floor:.3f}" + (f", SBC p {c.sbc_p:.2f}" if c.sbc_p is not None else "") + ")"
+                     for c in summary if c.floor is not None)
+    return Finding("wellspecified", claim, verdict, f"pooled ECE: {text}.")
+
+
+def _label_means(rows, experiment: str, keep) -> dict[str, dict[str, float]]:
+    acc = defaultdict(lambda: defaultdict(list))
+    for r in _ok(rows, experiment):
+        if keep(r):
+            for col in ("ece", "spearman_std_err", "ause", "ause_const", "mean_std_mm", "crps_mm"):
+                if r["metrics"].get(col) is not None:
+                    acc[r["method_label"]][col].append(r["metrics"][col])
+    return {label: {c: float(np.mean(v)) for c, v in cols.items()} for label, cols in acc.items()}
+
+
+def localisation(rows) -> Finding:
+    claim = (f"the best DeepSDF method on the healthy hearts is calibrated (ECE <= {GOAL_ECE}) and says where it "
+             f"errs (Spearman(std, |error|) >= {GOAL_SPEARMAN}, AUSE <= {GOAL_AUSE_SHARE:g} x a constant std's)")
+    means = _label_means(rows, "samplers", lambda r: r["method"] in DEEPSDF)
+    means = {k: v for k, v in means.items() if {"ece", "spearman_std_err", "ause", "ause_const"} <= set(v)}
+    if not means:
+        return Finding("localisation", claim, "not enough cells", "no DeepSDF sampler cell with localisation scores")
+
+    def meets(v):
+        return (v["ece"] <= GOAL_ECE, v["spearman_std_err"] >= GOAL_SPEARMAN,
+                v["ause"] <= GOAL_AUSE_SHARE * v["ause_const"])
+
+    best = min(means, key=lambda k: (-sum(meets(means[k])), means[k]["ece"]))
+    v = means[best]
+    hit = meets(v)
+    verdict = "agrees" if all(hit) else ("partly agrees" if any(hit) else "disagrees")
+    lead = max(means, key=lambda k: means[k]["spearman_std_err"])
+    return Finding("localisation", claim, verdict,
+                   f"best: {best}: ECE {v['ece']:.3f}, Spearman {v['spearman_std_err']:.2f}, AUSE {v['ause']:.3f} "
+                   f"vs constant std {v['ause_const']:.3f} ({'met' if hit[0] else 'missed'}, "
+                   f"{'met' if hit[1] else 'missed'}, {'met' if hit[2] else 'missed'}); highest Spearman: {lead} "
+                   f"{means[lead]['spearman_std_err']:.2f}.")
+
+
+def _healthy(shape_id: str) -> bool:
+    return shape_id.startswith(("test-", "val-", "train-"))
+
+
+def ood(rows) -> Finding:
+    claim = (f"on pathological hearts the std and the AUSE say that the reconstruction is less reliable "
+             f"(mean std >= {OOD_STD_RATIO:g} x that on healthy hearts)")
+    healthy = _label_means(rows, "ood", lambda r: _healthy(r["shape"]))
+    patho = _label_means(rows, "ood", lambda r: not _healthy(r["shape"]))
+    same_observations = {r["scenario_label"] for r in _ok(rows, "ood")}
+    for label, means in _label_means(rows, "samplers", lambda r: _healthy(r["shape"])
+                                     and r["scenario_label"] in same_observations).items():
+        healthy.setdefault(label, means)  # a suite whose ood experiment has no healthy hearts: the samplers' rows
+    labels = [k for k in healthy if k in patho and "mean_std_mm" in healthy[k] and "mean_std_mm" in patho[k]]
+    if not labels:
+        return Finding("ood", claim, "not enough cells", "the ood experiment needs healthy and pathological hearts")
+    parts, ok = [], []
+    for k in labels:
+        h, p = healthy[k], patho[k]
+        ratio = p["mean_std_mm"] / max(h["mean_std_mm"], 1e-12)
+        ok.append(ratio >= OOD_STD_RATIO)
+        crps = (f", CRPS x{p['crps_mm'] / max(h['crps_mm'], 1e-12):.2f}" if "crps_mm" in h and "crps_mm" in p else "")
+        ause = (f", AUSE {h['ause']:.3f} -> {p['ause']:.3f}" if "ause" in h and "ause" in p else "")
+        parts.append(f"{k}: std {h['mean_std_mm']:.2f} -> {p['mean_std_mm']:.2f} mm (x{ratio:.2f}){crps}{ause}")
+    verdict = "agrees" if all(ok) else ("partly agrees" if any(ok) else "disagrees")
+    return Finding("ood", claim, verdict, "healthy -> pathological: " + "; ".join(parts) + ".")
+
+
+# each check and the experiment whose rows it reads
+CHECKS = {sparsity: "sparsity", samplers: "samplers", localisation: "samplers", noise: "noise",
+          baselines: "baselines", wellspecified: "wellspecified", ood: "ood"}
 
 
 def findings(rows) -> list[Finding]:
     """Every check whose experiment has rows."""
     present = {r["experiment"] for r in rows}
-    return [check(rows) for check in CHECKS if check.__name__ in present]
+    return [check(rows) for check, exp in CHECKS.items() if exp in present]

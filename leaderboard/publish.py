@@ -21,6 +21,8 @@ from typing import Any
 
 from shapeuq.core.registry import MetricSpec
 from shapeuq.leaderboard import figures as figs
+from shapeuq.leaderboard.control import EXPERIMENT as CONTROL_EXPERIMENT
+from shapeuq.leaderboard.control import HEARTS_EXPERIMENT, control_lines, control_summary, misfit_table, sbc_histograms
 from shapeuq.leaderboard.findings import findings as compute_findings
 from shapeuq.leaderboard.html import Section, render_html
 from shapeuq.leaderboard.layout import CI_NOTE, layout_for, write_findings_block
@@ -64,6 +66,7 @@ class Table:
     title: str = ""
     notes: tuple[str, ...] = ()
     summary: str = ""
+    extra: list[str] = field(default_factory=list)  # Markdown shown after the table (e.g. the control's pooling)
 
     @property
     def several_scenarios(self) -> bool:
@@ -298,6 +301,7 @@ def render_markdown(table: Table, prov: dict[str, Any], figures: list[Path] = ()
         lines += [table.summary, ""]
     lines += provenance_lines(prov) + [""] + markdown_table(table) + [""]
     lines += [f"- {n}" for n in table_notes(table)] + [""]
+    lines += (table.extra + [""]) if table.extra else []
     lines += [f"![{Path(f).stem}](figures/{Path(f).name})" for f in figures] + [""]
     rest = [c.name for c in table.columns if c.name not in table.shown]
     if rest and table.shown:
@@ -338,6 +342,20 @@ def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
     return [p for p in made if p is not None]
 
 
+def _add_control(tables: dict[str, Table], rows: list[dict], fig_dir: Path | None) -> Path | None:
+    """The control's pooled scores under its table, the control beside the hearts under the samplers'."""
+    summary = control_summary(rows)
+    if not summary:
+        return None
+    if CONTROL_EXPERIMENT in tables:
+        tables[CONTROL_EXPERIMENT].extra = ["### Pooled over the replicates", ""] + control_lines(summary)
+    beside = misfit_table(rows, summary)
+    if beside and HEARTS_EXPERIMENT in tables:
+        tables[HEARTS_EXPERIMENT].extra = (["### Inference error or model misfit? The control beside the hearts", ""]
+                                           + beside)
+    return sbc_histograms(summary, fig_dir / f"{CONTROL_EXPERIMENT}_sbc.png") if fig_dir is not None else None
+
+
 def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> list[Section]:
     sections = []
     for exp, table in tables.items():
@@ -357,7 +375,18 @@ def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> 
                                 rows=[_row_cells(table, r, cols) for r in table.rows], sort_keys=keys, details=details,
                                 notes=([table.summary] if table.summary else []) + table_notes(table),
                                 figures=figures.get(exp, []), anchor=exp))
+        if table.extra:
+            sections.append(_markdown_section(table.extra, f"{exp}-extra"))
     return sections
+
+
+def _markdown_section(lines: list[str], anchor: str) -> Section:
+    """A Section from Markdown lines: the '### ' line titles it, '|' lines are its table, '- ' lines its notes."""
+    title = next((ln[4:] for ln in lines if ln.startswith("### ")), anchor)
+    table = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("|")]
+    table = [r for r in table if not all(set(c) <= set("-:") for c in r)]
+    return Section(title=title, headers=table[0] if table else [], rows=table[1:],
+                   notes=[ln[2:] for ln in lines if ln.startswith("- ")], anchor=anchor)
 
 
 def render_readme(tables: dict[str, Table], prov: dict[str, Any], figures: dict[str, list[Path]],
@@ -374,6 +403,7 @@ def render_readme(tables: dict[str, Table], prov: dict[str, Any], figures: dict[
         if table.summary:
             lines += [table.summary, ""]
         lines += markdown_table(table) + [""] + [f"- {n}" for n in table_notes(table)] + [""]
+        lines += (table.extra + [""]) if table.extra else []
         lines += [f"![{p.stem}](figures/{p.name})" for p in figures.get(exp, [])]
         lines += ["", f"Details: [{exp}.md]({exp}.md), [{exp}.csv]({exp}.csv)", ""]
     return "\n".join(lines)
@@ -406,6 +436,9 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
                 made[exp] = _figures(exp, [r for r in rows if r["experiment"] == exp], fig_dir, store.load_array)
     if not tables:
         raise ValueError(f"no results to publish in {results}; run `shapeuq run SUITE` first")
+    control_figure = _add_control(tables, rows, fig_dir if figures else None)
+    if control_figure is not None:
+        made.setdefault(CONTROL_EXPERIMENT, []).append(control_figure)
     out_dir.mkdir(parents=True, exist_ok=True)
     for exp, paths in (extra_figures or {}).items():
         if exp in tables:

@@ -96,7 +96,7 @@ class LaplaceParams:
     """n_maps Adam MAPs (map_steps, map_lr) from `init` draws ("data" or "prior"); `samples` draws
     from the mixture; weights "equal" (paper) or "evidence"; the posterior's zeta2 (mm^2; with
     infer_noise its starting value), prior, sigma and likelihood; n_predictive draws feed the
-    predictive, "latent" or "observation" (see `mcmc_common.MCMCParams`)."""
+    predictive, "latent", "observation" or "misfit" (see `mcmc_common.MCMCParams`)."""
 
     n_maps: int = 20
     map_steps: int = 300
@@ -148,7 +148,7 @@ class Laplace(Method):
         import torch
 
         from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
-        from shapeuq.methods.mcmc_common import draws_reconstruction, split_noise
+        from shapeuq.methods.mcmc_common import draws_reconstruction, misfit_for, split_noise
 
         self.check(observation, context)
         p = self.params
@@ -180,4 +180,11 @@ class Laplace(Method):
         if zeta2 is not None:
             artifacts["map_zeta2"] = zeta2_from_unconstrained(comps.means[:, -1])
         return draws_reconstruction(atlas, draws, zeta2, p, diagnostics, artifacts,
-                                    z_mesh=comps.means[best, :atlas.latent_dim])
+                                    z_mesh=comps.means[best, :atlas.latent_dim],
+                                    misfit=misfit_for(self, observation, context))
+
+    def check(self, observation: Observation, context: Context) -> None:
+        from shapeuq.methods.mcmc_common import misfit_for
+
+        super().check(observation, context)
+        misfit_for(self, observation, context)

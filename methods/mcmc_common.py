@@ -30,8 +30,9 @@ class MCMCParams:
     init: chain starting points, "prior" or "data" draws, or "map" (see `initial_points`).
     zeta2: the noise variance in mm^2 (fixed unless infer_noise; then its initial value).
     n_predictive: posterior draws (thinned evenly over the pooled chains) used by the predictive.
-    predictive: "latent" (the paper: S(x, z) over the draws) or "observation" (plus N(0, zeta^2) of
-        each draw, the model's posterior predictive; see `posterior.PREDICTIVES`).
+    predictive: "latent" (the paper: S(x, z) over the draws), "observation" (plus N(0, zeta^2) of
+        each draw, the model's posterior predictive) or "misfit" (plus the misfit field fitted on
+        validation hearts for this method and setting; see `posterior.PREDICTIVES`, `deepsdf.misfit`).
     """
 
     chains: int = 4
@@ -73,13 +74,27 @@ class MCMCParams:
 def check_predictive(predictive: str) -> None:
     if predictive not in PREDICTIVES:
         raise ValueError(f"predictive must be one of {PREDICTIVES} ('latent': the paper's S(x, z) over the "
-                         f"draws; 'observation': plus the noise N(0, zeta^2)), got {predictive!r}")
+                         f"draws; 'observation': plus the noise N(0, zeta^2); 'misfit': plus the misfit field "
+                         f"fitted on validation hearts), got {predictive!r}")
+
+
+def misfit_for(method: Method, observation: Observation, context: Context) -> tuple[Any, np.ndarray] | None:
+    """(misfit model, observed points) when the method's predictive is "misfit", else None.
+
+    Raises MethodUnavailable (naming the command that fits one) if the atlas has no model for
+    this method and setting; called from `check`, so the cell is skipped before any work.
+    """
+    if method.params.predictive != "misfit":
+        return None
+    from shapeuq.methods.deepsdf.misfit import load_model, model_key
+
+    return load_model(context.atlas, model_key(method.name, method.params)), observation.points
 
 
 def predictive_noise(params: Any, zeta2: np.ndarray | None) -> np.ndarray | float | None:
     """The noise variance each predictive draw carries: None for "latent", else its zeta^2 draw
     (noise inference) or the fixed zeta^2."""
-    if params.predictive == "latent":
+    if params.predictive in ("latent", "misfit"):
         return None
     return params.zeta2 if zeta2 is None else zeta2
 
@@ -185,6 +200,10 @@ class SampledLatentMethod(Method):
     def sample(self, posterior: TorchPosterior, init: np.ndarray, seed: int) -> SamplerResult:
         """Run the chains from `init` (chains, P) and return their draws and diagnostics."""
 
+    def check(self, observation: Observation, context: Context) -> None:
+        super().check(observation, context)
+        misfit_for(self, observation, context)
+
     def fit(self, observation: Observation, context: Context):
         self.check(observation, context)
         p = self.params
@@ -196,27 +215,29 @@ class SampledLatentMethod(Method):
         init_s = time.perf_counter() - t0
         init_evals = posterior.n_evals
         result = self.sample(posterior, init, int(rng.integers(2**31 - 1)))
-        return latent_reconstruction(context.atlas, observation, result, p, init_evals, init_s)
+        return latent_reconstruction(context.atlas, observation, result, p, init_evals, init_s,
+                                     misfit=misfit_for(self, observation, context))
 
 
 def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerResult, params: MCMCParams,
-                          init_evals: int = 0, init_s: float = 0.0):
+                          init_evals: int = 0, init_s: float = 0.0, misfit: tuple[Any, np.ndarray] | None = None):
     """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts."""
     latents, zeta2 = split_noise(result.samples, params.infer_noise)
     diagnostics = result.diagnostics()
     diagnostics["grad_evals"] += int(init_evals)
     diagnostics["warmup_s"] += init_s
-    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, {})
+    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, {}, misfit=misfit)
 
 
 def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | None, params: Any,
                          diagnostics: dict[str, Any], artifacts: dict[str, np.ndarray],
-                         z_mesh: np.ndarray | None = None):
+                         z_mesh: np.ndarray | None = None, misfit: tuple[Any, np.ndarray] | None = None):
     """A LatentReconstruction from posterior draws (C, N, D) and their zeta^2 (C, N) or None.
 
     Shared by the samplers and Laplace: stores the draws (and zeta^2 with its mean and std), thins
     both to `params.n_predictive` for the predictive (adding the noise if `params.predictive` asks),
-    and meshes `z_mesh` (default: the MMSE, the mean of the draws).
+    and meshes `z_mesh` (default: the MMSE, the mean of the draws); `misfit` (see `misfit_for`)
+    adds the misfit field to the predictive.
     """
     from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
 
@@ -228,4 +249,4 @@ def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | No
     noise = predictive_noise(params, None if zeta2 is None else thin_pooled(zeta2[..., None], params.n_predictive)[:, 0])
     mesh = latents.reshape(-1, latents.shape[-1]).mean(0) if z_mesh is None else z_mesh
     return LatentReconstruction(atlas, thin_pooled(latents, params.n_predictive), z_mesh=mesh,
-                                diagnostics=diagnostics, artifacts=artifacts, noise_var=noise)
+                                diagnostics=diagnostics, artifacts=artifacts, noise_var=noise, misfit=misfit)

@@ -21,6 +21,7 @@ LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "sui
 EXTERNAL_COMMANDS = {
     "train-atlas": ("shapeuq.methods.deepsdf.train", "train the DeepSDF shape atlas (see --help)"),
     "build-cohort": ("shapeuq.datasets.cohort", "build (or find in the cache) the synthetic cohort (see --help)"),
+    "fit-misfit": ("shapeuq.runners.misfit", "fit the misfit-aware predictive on the val hearts (see --help)"),
 }
 
 

@@ -132,3 +132,24 @@ NOISE = register(Experiment(
     metrics=("calibration", "localisation", "geometry", "noise", "sampling", "cost"),
     metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
 ))
+WELLSPECIFIED = register(Experiment(
+    name="wellspecified",
+    description=("control: observations from the atlas itself (z* from the data prior, s_k = S(x_k, z*) + "
+                 "N(0, zeta^2), truth S(., z*)); what remains miscalibrated is inference error, not misfit"),
+    metrics=("calibration", "near_surface", "control", "localisation", "sampling", "cost"),
+    metric_options={"calibration": _CAL, "localisation": _CAL, "control": _CAL},
+))
+MISFIT = register(Experiment(
+    name="misfit",
+    description=("fits on the cohort's val split that the misfit model is fitted from (`shapeuq fit-misfit`): "
+                 "per-point residuals, std, data distance and surface"),
+    metrics=("misfit_data", "calibration"),
+    metric_options={"misfit_data": _CAL, "calibration": _CAL},
+))
+OOD = register(Experiment(
+    name="ood",
+    description=("out of distribution: the same observation model on healthy and pathological test hearts; "
+                 "do the std and the AUSE say where the reconstruction is less reliable?"),
+    metrics=("calibration", "localisation", "geometry", "cost"),
+    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
+))

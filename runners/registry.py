@@ -26,6 +26,8 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.metrics.localisation",
     "shapeuq.metrics.sampling",
     "shapeuq.metrics.certainty",
+    "shapeuq.metrics.control",
+    "shapeuq.metrics.misfit",
     "shapeuq.methods.references",
     "shapeuq.methods.deepsdf.map_method",
     "shapeuq.methods.laplace",
@@ -33,6 +35,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.methods.mcmc_numpyro",
     "shapeuq.methods.baselines.spsr",
     "shapeuq.methods.baselines.bssd",
+    "shapeuq.methods.deepsdf.draws",
     "shapeuq.runners.experiments",
 )
 ENTRY_POINT_GROUP = "shapeuq.methods"

@@ -30,8 +30,9 @@ LIKELIHOODS = ("mean", "sum")
 PRIORS = ("paper", "data")
 # What a sampled reconstruction's predictive is: "latent" (the paper: S(x, z) over the draws z) or
 # "observation" (the model's posterior predictive of a signed-distance value, S(x, z) + N(0, zeta^2)
-# with each draw's zeta^2: the noise term of eq. (7) then carries what the atlas cannot represent).
-PREDICTIVES = ("latent", "observation")
+# with each draw's zeta^2: the noise term of eq. (7) then carries what the atlas cannot represent), or
+# "misfit" (S(x, z) + e(x), the misfit field fitted on validation hearts; see `misfit.py`).
+PREDICTIVES = ("latent", "observation", "misfit")
 ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2
 
 

@@ -2,8 +2,8 @@
 
 The predictive at a point is the distribution of the atlas SDF over the latent samples (a point
 estimate for a single code), optionally plus the observation noise N(0, zeta^2) of each sample
-(the model's posterior predictive); the mesh is the zero level set of the MMSE (sample mean) or
-MAP code.
+(the model's posterior predictive), or plus the misfit field e(x) of `misfit.MisfitModel`; the
+mesh is the zero level set of the MMSE (sample mean) or MAP code.
 """
 
 from __future__ import annotations
@@ -24,12 +24,14 @@ class LatentReconstruction(Reconstruction):
     noise_var: None (the predictive is S(x, z) over the samples) or the noise variance in mm^2 of
         each sample, (S,) or a scalar: the predictive adds N(0, noise_var) to each sample's value,
         with draws seeded by the query points (the same points give the same numbers).
+    misfit: None, or (MisfitModel, observed points (K, 3)): the predictive adds N(0, v(x)) to each
+        sample, v from the distance to the nearest observed point, the surface and the samples' std.
     """
 
     def __init__(self, atlas: Any, z_samples: np.ndarray, *, z_mesh: np.ndarray | None = None,
                  mesh_resolution: int = 128, covers: tuple[int, ...] = tuple(range(len(SURFACES))),
                  diagnostics: dict[str, Any] | None = None, artifacts: dict[str, np.ndarray] | None = None,
-                 noise_var: np.ndarray | float | None = None):
+                 noise_var: np.ndarray | float | None = None, misfit: tuple[Any, np.ndarray] | None = None):
         super().__init__(covers, diagnostics, artifacts)
         z = np.asarray(z_samples, dtype=np.float32)
         d = atlas.latent_dim
@@ -48,6 +50,9 @@ class LatentReconstruction(Reconstruction):
             if not np.all(np.isfinite(var)) or np.any(var < 0):
                 raise ValueError("noise_var must be finite and non-negative (mm^2)")
             self.noise_var = var
+        if misfit is not None and (self.is_point or noise_var is not None):
+            raise ValueError("the misfit field needs posterior samples and replaces the observation noise")
+        self.misfit = misfit
 
     @property
     def is_point(self) -> bool:
@@ -58,11 +63,19 @@ class LatentReconstruction(Reconstruction):
         if self.is_point:
             return Predictive.point(sdf.astype(np.float64))
         sdf = sdf.astype(np.float64)
+        if self.noise_var is None and self.misfit is None:
+            return Predictive(samples=sdf)
+        pts = np.ascontiguousarray(points, dtype=np.float64)
+        rng = np.random.default_rng([zlib.crc32(pts.tobytes()), surface])
         if self.noise_var is not None:
-            pts = np.ascontiguousarray(points, dtype=np.float64)
-            rng = np.random.default_rng([zlib.crc32(pts.tobytes()), surface])
-            sdf = sdf + np.sqrt(self.noise_var)[:, None] * rng.standard_normal(sdf.shape)
-        return Predictive(samples=sdf)
+            scale = np.sqrt(self.noise_var)[:, None]
+        else:
+            from shapeuq.datasets.shape import nearest_distance
+
+            model, observed = self.misfit
+            std = sdf.std(axis=0, ddof=1) if len(sdf) > 1 else np.zeros(sdf.shape[1])
+            scale = np.sqrt(model.variance(nearest_distance(pts, observed), std, surface))[None, :]
+        return Predictive(samples=sdf + scale * rng.standard_normal(sdf.shape))
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
         return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution)

@@ -8,7 +8,7 @@ import pytest
 from shapeuq.runners.store import Store
 from shapeuq.runners.suite import load_suite
 
-EXPERIMENTS = ("sparsity", "samplers", "cost", "multichamber", "baselines", "noise")
+EXPERIMENTS = ("sparsity", "samplers", "cost", "multichamber", "baselines", "noise", "wellspecified")
 
 
 def test_every_experiment_and_method_ran(smoke_results):

@@ -1,0 +1,135 @@
+"""The well-specified control beside the hearts: inference error and model misfit read apart.
+
+`control_summary` pools the `wellspecified` experiment per method: the coverage of all its
+replicates pooled (mean AC(q) over cells, then ECE), the mean single-replicate ECE with its Monte
+Carlo floor (`ece_floor`), the ECE near the surfaces and the SBC ranks' uniformity test.
+`misfit_table` puts each sampler's pooled control ECE next to its ECE on the hearts (the
+`samplers` experiment's rows of the same method: paper likelihood, noise model, misfit
+predictive). `sbc_histograms` draws the rank histograms.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from shapeuq.metrics.calibration import LEVELS, ece, level_column
+from shapeuq.metrics.control import SBC_DIRECTIONS, SBC_DRAWS, sbc_uniformity
+
+EXPERIMENT = "wellspecified"
+HEARTS_EXPERIMENT = "samplers"
+
+
+@dataclass(frozen=True)
+class ControlRow:
+    method: str
+    label: str
+    replicates: int
+    pooled_ece: float
+    mean_ece: float
+    floor: float | None
+    ece_near: float | None
+    ranks: np.ndarray
+    sbc_p: float | None
+
+
+def _ok(rows: list[dict], experiment: str) -> list[dict]:
+    return [r for r in rows if r["experiment"] == experiment and r["status"] == "ok" and not r["reference"]]
+
+
+def _mean(xs) -> float | None:
+    xs = [float(x) for x in xs if x is not None]
+    return float(np.mean(xs)) if xs else None
+
+
+def control_summary(rows: list[dict]) -> list[ControlRow]:
+    """One ControlRow per method label of the control experiment (labels in the order they come)."""
+    by: dict[str, list[dict]] = defaultdict(list)
+    for r in _ok(rows, EXPERIMENT):
+        if all(level_column(q) in r["metrics"] for q in LEVELS):
+            by[r["method_label"]].append(r)
+    out = []
+    for label, rs in by.items():
+        ac = np.array([[r["metrics"][level_column(q)] for q in LEVELS] for r in rs])
+        ranks = np.array([r["metrics"][f"sbc_rank_pc{j + 1}"] for r in rs for j in range(SBC_DIRECTIONS)
+                          if f"sbc_rank_pc{j + 1}" in r["metrics"]], dtype=int)
+        out.append(ControlRow(
+            method=rs[0]["method"], label=label, replicates=len(rs), pooled_ece=ece(ac.mean(axis=0)),
+            mean_ece=float(np.mean([r["metrics"]["ece"] for r in rs])),
+            floor=_mean(r["metrics"].get("ece_floor") for r in rs), ece_near=_mean(r["metrics"].get("ece_near") for r in rs),
+            ranks=ranks, sbc_p=sbc_uniformity(ranks)[1] if len(ranks) else None))
+    return out
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "—" if x is None else f"{x:.{digits}f}"
+
+
+def control_lines(summary: list[ControlRow]) -> list[str]:
+    """Markdown: the control table, one row per method."""
+    if not summary:
+        return []
+    lines = ["| method | replicates | pooled ECE | ECE of one replicate | its Monte Carlo floor | ECE near the surfaces "
+             "| SBC ranks | SBC p |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in summary:
+        counts = sbc_uniformity(c.ranks)[0].tolist() if len(c.ranks) else []
+        lines.append(f"| {c.label} | {c.replicates} | {_fmt(c.pooled_ece)} | {_fmt(c.mean_ece)} | {_fmt(c.floor)} | "
+                     f"{_fmt(c.ece_near)} | {counts or '—'} | {_fmt(c.sbc_p, 2)} |")
+    lines += ["", "- pooled ECE: ECE of the mean achieved coverage over the replicates (each replicate a heart drawn "
+              "from the atlas's data prior); one replicate's ECE cannot fall below its floor (the predictive scored "
+              f"against one of its own held-out draws), because all its points share one latent error. SBC: rank of "
+              f"z* among {SBC_DRAWS} thinned draws along the prior's {SBC_DIRECTIONS} leading principal directions, "
+              "counted in 4 bins; p: chi-square test of uniformity (small p: the posterior is too narrow, too wide "
+              "or shifted)."]
+    return lines
+
+
+def misfit_table(rows: list[dict], summary: list[ControlRow]) -> list[str]:
+    """Markdown: each control method's pooled control ECE next to its ECE on the hearts (samplers rows)."""
+    hearts: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in _ok(rows, HEARTS_EXPERIMENT):
+        if "ece" in r["metrics"]:
+            hearts[r["method"]][r["method_label"]].append(r["metrics"]["ece"])
+    if not summary or not hearts:
+        return []
+    lines = ["| method | control: pooled ECE | on the hearts: ECE (mean over hearts), per configuration |",
+             "|---|---:|---|"]
+    for c in summary:
+        confs = hearts.get(c.method, {})
+        text = "; ".join(f"{label} {np.mean(v):.3f}" for label, v in confs.items()) or "—"
+        lines.append(f"| {c.method} | {c.pooled_ece:.3f} | {text} |")
+    lines += ["", "- a small control ECE beside a large ECE on the hearts says that the sampler is right and the "
+              "atlas misfits the hearts: the spread it reports is the posterior's, not the error's."]
+    return lines
+
+
+def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
+    """One rank histogram per method (ranks 0..L in 4 bins) with the uniform expectation and its 95% band."""
+    shown = [c for c in summary if len(c.ranks)]
+    if not shown:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import binom
+
+    fig, axes = plt.subplots(1, len(shown), figsize=(2.6 * len(shown), 2.4), sharey=True, squeeze=False)
+    for ax, c in zip(axes[0], shown):
+        counts, p = sbc_uniformity(c.ranks)
+        n, share = len(c.ranks), 1.0 / len(counts)
+        lo, hi = binom.ppf(0.025, n, share), binom.ppf(0.975, n, share)
+        ax.axhspan(lo, hi, color="0.85", zorder=0)
+        ax.axhline(n * share, color="0.4", lw=1)
+        ax.bar(np.arange(len(counts)), counts, color="tab:blue", width=0.8)
+        ax.set_xticks(np.arange(len(counts)), [f"q{i + 1}" for i in range(len(counts))])
+        ax.set_title(f"{c.label}\nn = {n}, p = {p:.2f}", fontsize=8)
+    axes[0][0].set_ylabel("ranks per bin")
+    fig.suptitle("SBC rank histograms (grey: 95% band of a uniform histogram)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out

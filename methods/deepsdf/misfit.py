@@ -1,0 +1,160 @@
+"""A misfit-aware predictive: S(x, z) + e(x), e a zero-mean Gaussian field whose variance depends on x.
+
+The latent posterior only knows what the atlas can represent; on a real heart the atlas's misfit
+dominates the error, and it is larger where the data are far (the RV seen from LV points) and on
+some surfaces more than others. The field e models it. Its variance at a query point x is
+
+    v(x) = exp(a_{j} + b log(1 + d(x) / D0) + c log(sigma(x) + S0)),
+
+j the surface, d(x) the distance (mm) to the nearest observed point, sigma(x) the latent
+predictive's own std at x. theta = (a_0..a_3, b, c) is fitted by maximum likelihood,
+
+    max_theta  sum_i log N(r_i; 0, sigma_i^2 + v_theta(x_i)),   r_i = truth_i - mean_i,
+
+on a method's own fits to sparse observations of validation hearts (the cohort's `val` split:
+neither trains the atlas nor is tested), at the evaluation points of the `calibration` metric
+(`shapeuq fit-misfit` collects them). Only the marginal variance is modelled (every metric here is
+pointwise); draws of e are independent across points.
+
+One model per (method, likelihood, prior, noise inference), stored beside the atlas checkpoint as
+`<atlas>.misfit.json` with its provenance (atlas sha256, cohort version, validation ids, scenarios,
+points, log-likelihood). A method asked for `predictive="misfit"` without a model is unavailable
+and says which command fits it.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core.types import SURFACES, MethodUnavailable
+
+D0_MM = 10.0   # distance scale of the data-distance feature
+S0_MM = 0.05   # floor of the posterior-std feature (a MAP's std is 0)
+N_THETA = len(SURFACES) + 2
+
+
+def features(dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray) -> np.ndarray:
+    """Design matrix (K, 6): one-hot surface, log(1 + d / D0), log(sigma + S0)."""
+    d = np.asarray(dist, dtype=np.float64).reshape(-1)
+    s = np.asarray(post_std, dtype=np.float64).reshape(-1)
+    j = np.asarray(surface, dtype=np.int64).reshape(-1)
+    if not (len(d) == len(s) == len(j)):
+        raise ValueError(f"need one distance, std and surface per point, got {len(d)}, {len(s)}, {len(j)}")
+    x = np.zeros((len(d), N_THETA))
+    x[np.arange(len(d)), j] = 1.0
+    x[:, len(SURFACES)] = np.log1p(d / D0_MM)
+    x[:, len(SURFACES) + 1] = np.log(s + S0_MM)
+    return x
+
+
+def negative_log_likelihood(theta: np.ndarray, x: np.ndarray, residual: np.ndarray,
+                            post_std: np.ndarray) -> tuple[float, np.ndarray]:
+    """(mean negative log-likelihood, its gradient) of the residuals under N(0, sigma^2 + exp(x theta))."""
+    v = np.exp(x @ theta)
+    total = np.asarray(post_std, dtype=np.float64) ** 2 + v
+    r2 = np.asarray(residual, dtype=np.float64) ** 2
+    nll = 0.5 * np.mean(np.log(2 * np.pi * total) + r2 / total)
+    dnll_dv = 0.5 * (1.0 / total - r2 / total**2)
+    return float(nll), (x * (dnll_dv * v)[:, None]).mean(axis=0)
+
+
+@dataclass
+class MisfitModel:
+    """theta of v(x) (see module docstring) and where it came from."""
+
+    theta: np.ndarray
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def variance(self, dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray | int) -> np.ndarray:
+        """v(x) in mm^2 at points with these features (surface: one index for all, or one per point)."""
+        s = np.broadcast_to(np.asarray(surface), np.shape(dist))
+        return np.exp(features(dist, post_std, s) @ self.theta)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"theta": [float(t) for t in self.theta], "d0_mm": D0_MM, "s0_mm": S0_MM, **self.provenance}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> MisfitModel:
+        if data.get("d0_mm") != D0_MM or data.get("s0_mm") != S0_MM or len(data.get("theta", ())) != N_THETA:
+            raise ValueError("misfit model has other features than this code; refit it with `shapeuq fit-misfit`")
+        prov = {k: v for k, v in data.items() if k not in ("theta", "d0_mm", "s0_mm")}
+        return cls(np.asarray(data["theta"], dtype=np.float64), prov)
+
+
+def fit_misfit(residual: np.ndarray, post_std: np.ndarray, dist: np.ndarray, surface: np.ndarray,
+               provenance: dict[str, Any] | None = None) -> MisfitModel:
+    """Maximum-likelihood theta (L-BFGS on the exact gradient) from per-point residuals and features."""
+    from scipy.optimize import minimize
+
+    r = np.asarray(residual, dtype=np.float64).reshape(-1)
+    s = np.asarray(post_std, dtype=np.float64).reshape(-1)
+    if len(r) < 4 * N_THETA:
+        raise ValueError(f"fitting the misfit model needs at least {4 * N_THETA} points, got {len(r)}")
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(s))):
+        raise ValueError("residuals and stds must be finite")
+    x = features(dist, s, surface)
+    theta0 = np.zeros(N_THETA)
+    theta0[:len(SURFACES)] = np.log(max(np.mean(r * r), 1e-6))
+    res = minimize(negative_log_likelihood, theta0, args=(x, r, s), jac=True, method="L-BFGS-B",
+                   options={"maxiter": 500, "gtol": 1e-9})
+    if not np.all(np.isfinite(res.x)):
+        raise ValueError(f"the misfit fit did not converge: {res.message}")
+    prov = dict(provenance or {})
+    prov.update(points=int(len(r)), mean_log_likelihood=float(-res.fun), converged=bool(res.success))
+    return MisfitModel(res.x, prov)
+
+
+# --- storage beside the atlas ------------------------------------------------------------------
+
+def model_key(method: str, params: Any) -> str:
+    """The configuration a misfit model belongs to: method, likelihood, prior, noise inference."""
+    return (f"{method}|likelihood={params.likelihood}|prior={params.prior}|"
+            f"infer_noise={str(bool(params.infer_noise)).lower()}")
+
+
+def misfit_path(atlas_path: str | Path) -> Path:
+    p = Path(atlas_path)
+    return p.with_name(p.stem + ".misfit.json")
+
+
+def file_sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def save_models(atlas_path: str | Path, models: dict[str, MisfitModel]) -> Path:
+    """Write (merge) models into `<atlas>.misfit.json`, each stamped with the atlas's sha256."""
+    out = misfit_path(atlas_path)
+    data = json.loads(out.read_text()) if out.is_file() else {"models": {}}
+    sha = file_sha256(atlas_path)
+    for key, model in models.items():
+        entry = model.to_json()
+        entry.update(atlas_sha256=sha, fitted_at=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+        data["models"][key] = entry
+    out.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    return out
+
+
+def load_model(atlas: Any, key: str) -> MisfitModel:
+    """The model for `key` beside the atlas's checkpoint; MethodUnavailable (naming the fix) if none fits."""
+    from shapeuq.methods.deepsdf.atlas import resolve
+
+    path = Path(getattr(atlas, "path", None) or resolve(atlas.name))
+    file = misfit_path(path)
+    fix = (f"fit it with `shapeuq fit-misfit --atlas {atlas.name}` (runs the method on the cohort's val split); "
+           "or use predictive='latent' / 'observation'")
+    if not file.is_file():
+        raise MethodUnavailable(f"no misfit model for atlas {atlas.name!r} ({file} is missing); {fix}")
+    entry = json.loads(file.read_text())["models"].get(key)
+    if entry is None:
+        raise MethodUnavailable(f"{file} has no misfit model for {key}; {fix}")
+    if path.is_file() and entry.get("atlas_sha256") != file_sha256(path):
+        raise MethodUnavailable(f"the misfit model for {key} in {file} was fitted for another version of atlas "
+                                f"{atlas.name!r}; {fix}")
+    return MisfitModel.from_json(entry)

@@ -1,0 +1,127 @@
+"""`shapeuq fit-misfit`: fit the misfit-aware predictive of the DeepSDF methods on validation hearts.
+
+Runs each method of METHODS (the default suite's settings, predictive "latent") on sparse
+observations (SCENARIOS) of the cohort's `val` hearts, which neither train the atlas nor are
+tested, through the ordinary runner (resumable, results in their own store), collects the
+per-point residuals and features of the `misfit_data` metric, fits one
+`methods.deepsdf.misfit.MisfitModel` per method by maximum likelihood and writes them beside the
+atlas checkpoint (`<atlas>.misfit.json`) with their provenance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+SAMPLER = 'chains = 2, warmup = 50, samples = 100, n_predictive = 100, prior = "data"'
+METHODS = {
+    "laplace": 'n_maps = 8, map_steps = 150, samples = 300, n_predictive = 100, prior = "data"',
+    "hmc-numpyro": SAMPLER,
+    "nuts-numpyro": SAMPLER + ", max_tree_depth = 5",
+}
+SCENARIOS = (("surface_points", "n = 100"), ("lv_only", "n = 100"))
+SPLIT = "val"
+
+
+def suite_text(atlas: str, methods: dict[str, str], split: str = SPLIT) -> str:
+    """The validation suite (TOML) whose `misfit` experiment the models are fitted from."""
+    body = "".join(f'\n[[experiments.misfit.methods]]\nmethod = "{m}"\nparams = {{ {p} }}\n' for m, p in methods.items())
+    body += "".join(f'\n[[experiments.misfit.scenarios]]\nscenario = "{s}"\nparams = {{ {p} }}\n' for s, p in SCENARIOS)
+    return (f'name = "misfit-{atlas}"\ndescription = "DeepSDF fits on the {split} hearts that the misfit model is '
+            f'fitted from"\nseed = 0\natlas = "{atlas}"\n\n[defaults]\ntimeout_s = 900\nrepetitions = 1\n'
+            f'dataset = "synthetic"\nshapes = "{split}"\n\n[experiments.misfit]\n{body}')
+
+
+def collect(store, suite: str) -> dict[str, dict[str, np.ndarray]]:
+    """Per method: the concatenated per-point arrays of its ok cells, and the shapes they came from."""
+    out: dict[str, dict[str, list]] = {}
+    for row in store.rows(suite=suite):
+        if row["status"] != "ok":
+            continue
+        arts = row["artifacts"]
+        if "misfit_residual" not in arts:
+            continue
+        acc = out.setdefault(row["method"], {"residual": [], "std": [], "dist": [], "surface": [], "shapes": set(),
+                                              "cells": 0})
+        for name in ("residual", "std", "dist", "surface"):
+            acc[name].append(store.load_array(arts[f"misfit_{name}"]))
+        acc["shapes"].add(row["shape"])
+        acc["cells"] += 1
+    return {m: {**{k: np.concatenate(v[k]) for k in ("residual", "std", "dist", "surface")},
+                "shapes": sorted(v["shapes"]), "cells": v["cells"]} for m, v in out.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="shapeuq fit-misfit", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--atlas", default="default", help="atlas name or checkpoint path (default: default)")
+    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {', '.join(METHODS)}")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--results", default=None, help="results directory of the validation runs "
+                    "(default: results/misfit-<atlas>; resumes)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error(f"--jobs must be >= 1, got {args.jobs}")
+    methods = {m.strip(): METHODS.get(m.strip()) for m in args.methods.split(",") if m.strip()}
+    unknown = sorted(m for m, p in methods.items() if p is None)
+    if unknown:
+        ap.error(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+
+    from shapeuq.core.registry import METHODS as REGISTRY
+    from shapeuq.core.types import MethodUnavailable
+    from shapeuq.methods.deepsdf.atlas import load_atlas
+    from shapeuq.methods.deepsdf.misfit import fit_misfit, model_key, save_models
+    from shapeuq.runners.execute import run_plan
+    from shapeuq.runners.registry import discover
+    from shapeuq.runners.store import Store
+    from shapeuq.runners.suite import load_suite
+
+    try:
+        atlas = load_atlas(args.atlas)
+    except MethodUnavailable as exc:
+        print(f"shapeuq fit-misfit: {exc}", file=sys.stderr)
+        return 2
+    name = Path(str(args.atlas)).stem
+    results = Path(args.results or Path("results") / f"misfit-{name}")
+    discover()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"misfit-{name}.toml"
+        path.write_text(suite_text(str(args.atlas), methods))
+        suite = load_suite(str(path))
+    print(f"fit-misfit: {len(suite.cells)} validation cells ({', '.join(methods)} x {len(SCENARIOS)} scenarios x "
+          f"the {SPLIT} hearts), results in {results}", file=sys.stderr)
+    with Store(results) as store, store.lock():
+        run_plan(suite.cells, store, suite=suite.name, jobs=args.jobs, quiet=args.quiet)
+        data = collect(store, suite.name)
+    models = {}
+    for method, cls_params in methods.items():
+        if method not in data:
+            print(f"fit-misfit: no ok validation cell for {method}; its model is not written", file=sys.stderr)
+            continue
+        d = data[method]
+        planned = sum(1 for c in suite.cells if c.method == method)
+        if d["cells"] < planned:
+            print(f"fit-misfit: {method}: {planned - d['cells']} of {planned} validation cells gave no data (not ok, "
+                  "or no mean mesh to score: see `shapeuq status --results DIR`)", file=sys.stderr)
+        cell = next(c for c in suite.cells if c.method == method)
+        params = REGISTRY.get(method).make_params(cell.params)
+        prov = {"method": method, "settings": cls_params, "cohort": atlas.meta.get("cohort", {}).get("version"),
+                "shapes": d["shapes"], "cells": d["cells"], "scenarios": [f"{s}({p})" for s, p in SCENARIOS]}
+        model = fit_misfit(d["residual"], d["std"], d["dist"], d["surface"], provenance=prov)
+        models[model_key(method, params)] = model
+        print(f"  {method}: theta {np.round(model.theta, 3).tolist()}, {model.provenance['points']} points, "
+              f"mean log-likelihood {model.provenance['mean_log_likelihood']:.3f}", file=sys.stderr)
+    if not models:
+        return 1
+    out = save_models(atlas.path, models)
+    print(f"fit-misfit: wrote {len(models)} model(s) to {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

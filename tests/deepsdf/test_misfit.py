@@ -1,0 +1,109 @@
+"""The misfit model: likelihood gradient, recovery of known parameters, storage, and the predictive."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from shapeuq.core.types import MethodUnavailable
+from shapeuq.methods.deepsdf import misfit as mf
+
+
+def _synthetic(theta, n=20000, seed=0):
+    rng = np.random.default_rng(seed)
+    dist = rng.exponential(15.0, size=n)
+    std = rng.uniform(0.05, 2.0, size=n)
+    surface = rng.integers(0, 4, size=n)
+    v = np.exp(mf.features(dist, std, surface) @ theta)
+    residual = rng.normal(size=n) * np.sqrt(std**2 + v)
+    return residual, std, dist, surface
+
+
+def test_features_closed_form():
+    x = mf.features([0.0, 10.0], [0.0, 1.0], [2, 0])
+    assert x[0, :4].tolist() == [0, 0, 1, 0] and x[1, :4].tolist() == [1, 0, 0, 0]
+    assert x[:, 4] == pytest.approx([0.0, np.log(2.0)])
+    assert x[:, 5] == pytest.approx([np.log(mf.S0_MM), np.log(1.0 + mf.S0_MM)])
+
+
+def test_gradient_matches_finite_differences():
+    theta = np.array([0.1, -0.3, 0.5, 0.0, 0.8, -0.4])
+    r, s, d, j = _synthetic(theta, n=500)
+    x = mf.features(d, s, j)
+    f0, g = mf.negative_log_likelihood(theta, x, r, s)
+    eps = 1e-6
+    fd = [(mf.negative_log_likelihood(theta + eps * e, x, r, s)[0]
+           - mf.negative_log_likelihood(theta - eps * e, x, r, s)[0]) / (2 * eps) for e in np.eye(6)]
+    assert g == pytest.approx(fd, rel=1e-5, abs=1e-8)
+
+
+def test_fit_recovers_known_parameters():
+    theta = np.array([0.2, -0.5, 0.6, 0.1, 1.2, -0.3])
+    model = mf.fit_misfit(*_synthetic(theta))
+    assert model.theta == pytest.approx(theta, abs=0.12)
+    assert model.provenance["points"] == 20000 and model.provenance["converged"]
+
+
+def test_fit_refuses_too_few_or_nonfinite_points():
+    with pytest.raises(ValueError, match="at least"):
+        mf.fit_misfit(np.zeros(5), np.ones(5), np.ones(5), np.zeros(5, int))
+    r, s, d, j = _synthetic(np.zeros(6), n=100)
+    r[3] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        mf.fit_misfit(r, s, d, j)
+
+
+class _Params:
+    likelihood, prior, infer_noise = "mean", "data", False
+
+
+def test_storage_round_trip_and_clear_errors(tmp_path, tiny_atlas_copy):
+    atlas, ckpt = tiny_atlas_copy
+    key = mf.model_key("laplace", _Params())
+    with pytest.raises(MethodUnavailable, match="fit-misfit"):
+        mf.load_model(atlas, key)
+    model = mf.MisfitModel(np.arange(6, dtype=float) / 10, {"method": "laplace"})
+    out = mf.save_models(ckpt, {key: model})
+    assert out == mf.misfit_path(ckpt) and out.is_file()
+    back = mf.load_model(atlas, key)
+    assert back.theta == pytest.approx(model.theta) and back.provenance["method"] == "laplace"
+    with pytest.raises(MethodUnavailable, match="no misfit model for nuts"):
+        mf.load_model(atlas, mf.model_key("nuts-numpyro", _Params()))
+    data = json.loads(out.read_text())
+    data["models"][key]["atlas_sha256"] = "0" * 64
+    out.write_text(json.dumps(data))
+    with pytest.raises(MethodUnavailable, match="another version"):
+        mf.load_model(atlas, key)
+
+
+@pytest.fixture
+def tiny_atlas_copy(tmp_path):
+    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR, load_atlas
+
+    for ext in (".safetensors", ".json"):
+        shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", tmp_path / f"tiny{ext}")
+    ckpt = tmp_path / "tiny.safetensors"
+    return load_atlas(ckpt), ckpt
+
+
+def test_predictive_adds_the_field_variance(tiny_atlas_copy):
+    from shapeuq.datasets.shape import nearest_distance
+    from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
+
+    atlas, _ = tiny_atlas_copy
+    rng = np.random.default_rng(0)
+    mean, cov = atlas.prior("data")
+    z = rng.multivariate_normal(mean, cov * 0.01, size=4000).astype(np.float32)
+    observed = atlas.center + rng.normal(scale=20.0, size=(30, 3))
+    pts = atlas.center + rng.normal(scale=30.0, size=(25, 3))
+    model = mf.MisfitModel(np.array([0.5, 0.0, 0.0, 0.0, 1.0, -0.2]))
+    plain = LatentReconstruction(atlas, z).predictive(pts, 0)
+    rec = LatentReconstruction(atlas, z, misfit=(model, observed))
+    pred = rec.predictive(pts, 0)
+    v = model.variance(nearest_distance(pts, observed), plain.std, 0)
+    assert pred.std**2 == pytest.approx(plain.std**2 + v, rel=0.08)
+    assert pred.mean == pytest.approx(plain.mean, abs=4 * np.sqrt((plain.std**2 + v) / len(z)).max())
+    assert np.array_equal(rec.predictive(pts, 0).samples, pred.samples)  # seeded by the points
+    with pytest.raises(ValueError, match="posterior samples"):
+        LatentReconstruction(atlas, z[0], misfit=(model, observed))

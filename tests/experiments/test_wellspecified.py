@@ -1,0 +1,74 @@
+"""The well-specified control with the tiny atlas: its observations follow the model, and the
+samplers' coverage pooled over 12 replicates is calibrated (ECE <= 0.03) while one replicate's
+ECE sits at its Monte Carlo floor."""
+
+import numpy as np
+import pytest
+
+from shapeuq.metrics.calibration import LEVELS, ece, level_column
+from shapeuq.metrics.control import SBC_DIRECTIONS, sbc_uniformity
+from shapeuq.runners.store import Store
+
+DRAWS = [f"draw-{i}" for i in range(12)]
+SUITE = f'''name = "control-tiny"
+description = "the well-specified control with the tiny atlas"
+seed = 0
+atlas = "tiny"
+
+[defaults]
+timeout_s = 600
+repetitions = 1
+dataset = "atlas-tiny"
+shapes = {DRAWS!r}
+
+[experiments.wellspecified]
+
+[[experiments.wellspecified.methods]]
+method = "laplace"
+params = {{ n_maps = 4, map_steps = 150, samples = 300, n_predictive = 100, prior = "data", likelihood = "sum" }}
+
+[[experiments.wellspecified.methods]]
+method = "nuts-numpyro"
+params = {{ chains = 2, warmup = 150, samples = 150, n_predictive = 100, max_tree_depth = 6, prior = "data", likelihood = "sum" }}
+
+[[experiments.wellspecified.scenarios]]
+scenario = "implicit_points"
+params = {{ n = 100, sigma = 1.0 }}
+'''
+
+
+@pytest.fixture(scope="module")
+def control_rows(tmp_path_factory):
+    from shapeuq.runners.cli import main
+
+    root = tmp_path_factory.mktemp("control")
+    (root / "control.toml").write_text(SUITE)
+    assert main(["run", str(root / "control.toml"), "--jobs", "2", "--quiet", "--results", str(root / "results")]) == 0
+    with Store(root / "results") as store:
+        return store.rows(suite="control-tiny")
+
+
+def test_observations_follow_the_model():
+    from shapeuq.core.registry import DATASETS, SCENARIOS
+    from shapeuq.runners.registry import discover
+
+    discover()
+    shape = DATASETS.get("atlas-tiny").load("draw-1")
+    obs = SCENARIOS.get("implicit_points")(shape, np.random.default_rng(0), n=4000, sigma=1.0)
+    atlas_values = shape.atlas.sdf_mm_numpy(obs.points, shape.params["latent"])[np.arange(len(obs)), obs.surface]
+    noise = obs.sdf - atlas_values
+    assert abs(noise.mean()) < 0.05 and noise.std() == pytest.approx(1.0, abs=0.04)
+    assert np.abs(atlas_values).max() < 0.5  # the points lie on the atlas's own surfaces
+
+
+@pytest.mark.parametrize("method", ["laplace", "nuts-numpyro"])
+def test_pooled_coverage_is_calibrated(control_rows, method):
+    rows = [r for r in control_rows if r["method"] == method]
+    assert len(rows) == len(DRAWS) and all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    ac = np.array([[r["metrics"][level_column(q)] for q in LEVELS] for r in rows])
+    assert ece(ac.mean(axis=0)) <= 0.03
+    single = np.mean([r["metrics"]["ece"] for r in rows])
+    floor = np.mean([r["metrics"]["ece_floor"] for r in rows])
+    assert single < 2.0 * floor  # one replicate's ECE is at its floor, not above it
+    ranks = np.concatenate([[r["metrics"][f"sbc_rank_pc{j + 1}"] for j in range(SBC_DIRECTIONS)] for r in rows])
+    assert sbc_uniformity(ranks)[1] > 0.01
