@@ -14,7 +14,9 @@ import time
 from typing import Any, Callable, Iterator
 
 #: The phases the harness reports (diagnostics `time.<phase>_s`); others are allowed and reported too.
-PHASES = ("overhead", "scenario", "fit", "mesh", "truth", "predictive", "metrics")
+#: import: the worker's imports for the cell (its first cell pays them); overhead: the harness's
+#: own work (atlas load, checks, conversion of the results); the rest are the parts of the cell.
+PHASES = ("import", "overhead", "scenario", "fit", "mesh", "truth", "predictive", "metrics")
 
 
 class Breakdown:

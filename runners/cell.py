@@ -133,13 +133,13 @@ def run_cell(cell: Cell, import_s: float = 0.0) -> dict[str, Any]:
     """Run the cell and return its result; exceptions become `failed` with the traceback.
 
     The diagnostics of a finished cell hold its time breakdown (`time.<phase>_s`, see
-    `shapeuq.core.timing`); `import_s` is the worker's import time for the cell before this call,
-    charged to `overhead`.
+    `shapeuq.core.timing`); `import_s` is the worker's import time for the cell before this call
+    (`time.import_s`).
     """
     started = now()
     result = base_result(cell, "failed", started_at=started)
     clock = timing.start()
-    clock.add("overhead", import_s)
+    clock.add("import", import_s)
     try:
         prepare(cell)
         reset_peak_rss()

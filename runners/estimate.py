@@ -8,7 +8,7 @@ the rest unscaled), times the planned cell's work:
 - fit: iterations x observed points: chains x (warmup + samples) for samplers, n_maps x map_steps
   (+ samples) for Laplace, n_inits x steps for MAP fits, grid^3 for grid baselines, 1 otherwise;
 - predictive: n_predictive (the posterior draws scored); mesh: (mesh resolution)^3;
-- truth, metrics, scenario, overhead: as measured.
+- truth, metrics, scenario, overhead: as measured; a worker's imports once per worker.
 
 NUTS trees are assumed as deep as measured (a larger `max_tree_depth` can only cost more: the
 estimate says so). The wall time is a longest-first list schedule of the cells on the workers.
@@ -65,7 +65,9 @@ def phase_work(method: str, params: dict[str, Any], scenario_params: dict[str, A
 def measured_phases(row: dict[str, Any]) -> dict[str, float] | None:
     """Seconds per phase of a measured row, or None when it has none to offer."""
     diag = row.get("diagnostics") or {}
-    out = {ph: float(diag[f"time.{ph}_s"]) for ph in PHASES if isinstance(diag.get(f"time.{ph}_s"), (int, float))}
+    # a worker's imports are paid once per worker (the schedule's start-up), not per cell
+    out = {ph: float(diag[f"time.{ph}_s"]) for ph in PHASES
+           if ph != "import" and isinstance(diag.get(f"time.{ph}_s"), (int, float))}
     if out:
         return out
     if row.get("runtime_s") is None:
@@ -196,8 +198,8 @@ def report(est: Estimate, suite: str, worker_counts: list[int], startup_s: float
 
 
 def startup_seconds(rows: list[dict[str, Any]], default: float = 10.0) -> float:
-    """A worker's start-up cost: the median overhead of the measured first cells of workers."""
-    first = sorted(float(r["diagnostics"]["time.overhead_s"]) for r in rows
+    """A worker's start-up cost: the median import time of the measured first cells of workers."""
+    first = sorted(float(r["diagnostics"]["time.import_s"]) for r in rows
                    if (r.get("diagnostics") or {}).get("worker_cell") == 1
-                   and isinstance(r["diagnostics"].get("time.overhead_s"), (int, float)))
+                   and isinstance(r["diagnostics"].get("time.import_s"), (int, float)))
     return first[len(first) // 2] if first else default

@@ -47,7 +47,7 @@ def test_ok_rows_carry_a_breakdown_that_sums_to_the_total(discovered):
         parts = [d[f"time.{p}_s"] for p in PHASES]
         assert all(v >= 0 for v in parts)
         assert d["time.total_s"] == pytest.approx(sum(parts))
-        assert d["time.overhead_s"] >= 0.25  # the worker's imports count as overhead
+        assert d["time.import_s"] >= 0.25  # the worker's imports before the cell
         assert d["time.fit_s"] == pytest.approx(result["runtime_s"], abs=0.05)
         assert d["time.total_s"] >= d["metrics_s"]
     assert timing.current() is None  # run_cell leaves no breakdown running
