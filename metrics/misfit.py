@@ -2,7 +2,7 @@
 
 `misfit_data` returns, at the `calibration` metric's evaluation points (same options, same
 points), the residual truth - mean, the predictive std, the distance to the nearest observed
-point and the surface index, as per-point arrays (stored as the cell's artifacts); `shapeuq
+point, the surface index and the point itself (mm), as per-point arrays (stored as the cell's artifacts); `shapeuq
 fit-misfit` reads them back from the validation runs and fits `methods.deepsdf.misfit`.
 """
 
@@ -25,7 +25,7 @@ def misfit_data(shape, observation, reconstruction, *, max_points: int | None = 
     """Per-point residual, std, data distance and surface (arrays) and two summary scalars."""
     if not reconstruction.covers:
         raise ObservationError("the reconstruction covers no surface")
-    res, std, dist, surf = [], [], [], []
+    res, std, dist, surf, where = [], [], [], [], []
     for s in reconstruction.covers:
         pts, truth = evaluation_points(shape, reconstruction, s, "mesh_nodes", max_points=max_points,
                                        resolution=resolution, seed=seed)
@@ -34,9 +34,11 @@ def misfit_data(shape, observation, reconstruction, *, max_points: int | None = 
         std.append(pred.std)
         dist.append(nearest_distance(pts, observation.points))
         surf.append(np.full(len(pts), s))
+        where.append(pts)
     res, std = np.concatenate(res), np.concatenate(std)
     rms_std = float(np.sqrt(np.mean(std**2)))
     return {"residual_rms_mm": float(np.sqrt(np.mean(res**2))),
             "residual_std_ratio": float(np.sqrt(np.mean(res**2)) / rms_std) if rms_std > 0 else None,
             "misfit_residual": res.astype(np.float32), "misfit_std": std.astype(np.float32),
-            "misfit_dist": np.concatenate(dist).astype(np.float32), "misfit_surface": np.concatenate(surf).astype(np.int8)}
+            "misfit_dist": np.concatenate(dist).astype(np.float32), "misfit_surface": np.concatenate(surf).astype(np.int8),
+            "misfit_points": np.concatenate(where).astype(np.float32)}

@@ -1,6 +1,8 @@
 """`shapeuq fit-misfit`: fit the misfit-aware predictive of the DeepSDF methods on validation hearts.
 
-Runs each method of METHODS (the default suite's settings, predictive "latent") on sparse
+Runs each method of METHODS (the default suite's settings under the ordinary likelihood, whose
+posterior is sharp and whose mean follows the data: the field then carries the misfit; predictive
+"latent") on sparse
 observations (SCENARIOS) of the cohort's `val` hearts, which neither train the atlas nor are
 tested, through the ordinary runner (resumable, results in their own store), collects the
 per-point residuals and features of the `misfit_data` metric, fits one
@@ -17,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-SAMPLER = 'chains = 2, warmup = 50, samples = 100, n_predictive = 100, prior = "data"'
+SAMPLER = 'chains = 2, warmup = 50, samples = 100, n_predictive = 100, prior = "data", likelihood = "sum"'
 METHODS = {
-    "laplace": 'n_maps = 8, map_steps = 150, samples = 300, n_predictive = 100, prior = "data"',
+    "laplace": 'n_maps = 8, map_steps = 150, samples = 300, n_predictive = 100, prior = "data", likelihood = "sum"',
     "hmc-numpyro": SAMPLER,
     "nuts-numpyro": SAMPLER + ", max_tree_depth = 5",
 }
@@ -45,13 +47,13 @@ def collect(store, suite: str) -> dict[str, dict[str, np.ndarray]]:
         arts = row["artifacts"]
         if "misfit_residual" not in arts:
             continue
-        acc = out.setdefault(row["method"], {"residual": [], "std": [], "dist": [], "surface": [], "shapes": set(),
-                                              "cells": 0})
-        for name in ("residual", "std", "dist", "surface"):
+        acc = out.setdefault(row["method"], {"residual": [], "std": [], "dist": [], "surface": [], "points": [],
+                                              "shapes": set(), "cells": 0})
+        for name in ("residual", "std", "dist", "surface", "points"):
             acc[name].append(store.load_array(arts[f"misfit_{name}"]))
         acc["shapes"].add(row["shape"])
         acc["cells"] += 1
-    return {m: {**{k: np.concatenate(v[k]) for k in ("residual", "std", "dist", "surface")},
+    return {m: {**{k: np.concatenate(v[k]) for k in ("residual", "std", "dist", "surface", "points")},
                 "shapes": sorted(v["shapes"]), "cells": v["cells"]} for m, v in out.items()}
 
 
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     from shapeuq.core.registry import METHODS as REGISTRY
     from shapeuq.core.types import MethodUnavailable
     from shapeuq.methods.deepsdf.atlas import load_atlas
-    from shapeuq.methods.deepsdf.misfit import fit_misfit, model_key, save_models
+    from shapeuq.methods.deepsdf.misfit import fit_misfit, model_key, normalised, save_models
     from shapeuq.runners.execute import run_plan
     from shapeuq.runners.registry import discover
     from shapeuq.runners.store import Store
@@ -112,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
         params = REGISTRY.get(method).make_params(cell.params)
         prov = {"method": method, "settings": cls_params, "cohort": atlas.meta.get("cohort", {}).get("version"),
                 "shapes": d["shapes"], "cells": d["cells"], "scenarios": [f"{s}({p})" for s, p in SCENARIOS]}
-        model = fit_misfit(d["residual"], d["std"], d["dist"], d["surface"], provenance=prov)
+        model = fit_misfit(d["residual"], d["std"], d["dist"], d["surface"], normalised(atlas, d["points"]),
+                           provenance=prov)
         models[model_key(method, params)] = model
         print(f"  {method}: theta {np.round(model.theta, 3).tolist()}, {model.provenance['points']} points, "
               f"mean log-likelihood {model.provenance['mean_log_likelihood']:.3f}", file=sys.stderr)

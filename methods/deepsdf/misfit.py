@@ -4,10 +4,12 @@ The latent posterior only knows what the atlas can represent; on a real heart th
 dominates the error, and it is larger where the data are far (the RV seen from LV points) and on
 some surfaces more than others. The field e models it. Its variance at a query point x is
 
-    v(x) = exp(a_{j} + b log(1 + d(x) / D0) + c log(sigma(x) + S0)),
+    v(x) = exp(a_{j} + b log(1 + d(x) / D0) + c log(sigma(x) + S0) + g . u(x) + h . u(x)^2),
 
 j the surface, d(x) the distance (mm) to the nearest observed point, sigma(x) the latent
-predictive's own std at x. theta = (a_0..a_3, b, c) is fitted by maximum likelihood,
+predictive's own std at x, u(x) = (x - centre) / scale the position in the atlas's normalised
+frame (where in the heart the atlas tends to misfit: base, apex, septum), u^2 elementwise.
+theta = (a_0..a_3, b, c, g_1..g_3, h_1..h_3) is fitted by maximum likelihood,
 
     max_theta  sum_i log N(r_i; 0, sigma_i^2 + v_theta(x_i)),   r_i = truth_i - mean_i,
 
@@ -37,20 +39,26 @@ from shapeuq.core.types import SURFACES, MethodUnavailable
 
 D0_MM = 10.0   # distance scale of the data-distance feature
 S0_MM = 0.05   # floor of the posterior-std feature (a MAP's std is 0)
-N_THETA = len(SURFACES) + 2
+N_THETA = len(SURFACES) + 2 + 6
 
 
-def features(dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray) -> np.ndarray:
-    """Design matrix (K, 6): one-hot surface, log(1 + d / D0), log(sigma + S0)."""
+def features(dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Design matrix (K, 12): one-hot surface, log(1 + d / D0), log(sigma + S0), u, u^2
+    (`position` u: (K, 3) points in the atlas's normalised frame)."""
     d = np.asarray(dist, dtype=np.float64).reshape(-1)
     s = np.asarray(post_std, dtype=np.float64).reshape(-1)
     j = np.asarray(surface, dtype=np.int64).reshape(-1)
-    if not (len(d) == len(s) == len(j)):
-        raise ValueError(f"need one distance, std and surface per point, got {len(d)}, {len(s)}, {len(j)}")
+    u = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+    if not (len(d) == len(s) == len(j) == len(u)):
+        raise ValueError(f"need one distance, std, surface and position per point, got {len(d)}, {len(s)}, "
+                         f"{len(j)}, {len(u)}")
     x = np.zeros((len(d), N_THETA))
     x[np.arange(len(d)), j] = 1.0
-    x[:, len(SURFACES)] = np.log1p(d / D0_MM)
-    x[:, len(SURFACES) + 1] = np.log(s + S0_MM)
+    k = len(SURFACES)
+    x[:, k] = np.log1p(d / D0_MM)
+    x[:, k + 1] = np.log(s + S0_MM)
+    x[:, k + 2:k + 5] = u
+    x[:, k + 5:k + 8] = u * u
     return x
 
 
@@ -72,10 +80,12 @@ class MisfitModel:
     theta: np.ndarray
     provenance: dict[str, Any] = field(default_factory=dict)
 
-    def variance(self, dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray | int) -> np.ndarray:
-        """v(x) in mm^2 at points with these features (surface: one index for all, or one per point)."""
+    def variance(self, dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray | int,
+                 position: np.ndarray) -> np.ndarray:
+        """v(x) in mm^2 at points with these features (surface: one index for all, or one per point;
+        position: normalised atlas-frame coordinates, see `normalised`)."""
         s = np.broadcast_to(np.asarray(surface), np.shape(dist))
-        return np.exp(features(dist, post_std, s) @ self.theta)
+        return np.exp(features(dist, post_std, s, position) @ self.theta)
 
     def to_json(self) -> dict[str, Any]:
         return {"theta": [float(t) for t in self.theta], "d0_mm": D0_MM, "s0_mm": S0_MM, **self.provenance}
@@ -88,8 +98,13 @@ class MisfitModel:
         return cls(np.asarray(data["theta"], dtype=np.float64), prov)
 
 
+def normalised(atlas: Any, points_mm: np.ndarray) -> np.ndarray:
+    """Points in the atlas's normalised frame, (x - centre) / scale (the network's own input frame)."""
+    return (np.asarray(points_mm, dtype=np.float64) - atlas.center) / atlas.scale
+
+
 def fit_misfit(residual: np.ndarray, post_std: np.ndarray, dist: np.ndarray, surface: np.ndarray,
-               provenance: dict[str, Any] | None = None) -> MisfitModel:
+               position: np.ndarray, provenance: dict[str, Any] | None = None) -> MisfitModel:
     """Maximum-likelihood theta (L-BFGS on the exact gradient) from per-point residuals and features."""
     from scipy.optimize import minimize
 
@@ -99,7 +114,7 @@ def fit_misfit(residual: np.ndarray, post_std: np.ndarray, dist: np.ndarray, sur
         raise ValueError(f"fitting the misfit model needs at least {4 * N_THETA} points, got {len(r)}")
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(s))):
         raise ValueError("residuals and stds must be finite")
-    x = features(dist, s, surface)
+    x = features(dist, s, surface, position)
     theta0 = np.zeros(N_THETA)
     theta0[:len(SURFACES)] = np.log(max(np.mean(r * r), 1e-6))
     res = minimize(negative_log_likelihood, theta0, args=(x, r, s), jac=True, method="L-BFGS-B",

@@ -25,7 +25,8 @@ class LatentReconstruction(Reconstruction):
         each sample, (S,) or a scalar: the predictive adds N(0, noise_var) to each sample's value,
         with draws seeded by the query points (the same points give the same numbers).
     misfit: None, or (MisfitModel, observed points (K, 3)): the predictive adds N(0, v(x)) to each
-        sample, v from the distance to the nearest observed point, the surface and the samples' std.
+        sample, v from the distance to the nearest observed point, the surface, the samples' std and
+        the position in the atlas's frame.
     """
 
     def __init__(self, atlas: Any, z_samples: np.ndarray, *, z_mesh: np.ndarray | None = None,
@@ -71,10 +72,12 @@ class LatentReconstruction(Reconstruction):
             scale = np.sqrt(self.noise_var)[:, None]
         else:
             from shapeuq.datasets.shape import nearest_distance
+            from shapeuq.methods.deepsdf.misfit import normalised
 
             model, observed = self.misfit
             std = sdf.std(axis=0, ddof=1) if len(sdf) > 1 else np.zeros(sdf.shape[1])
-            scale = np.sqrt(model.variance(nearest_distance(pts, observed), std, surface))[None, :]
+            v = model.variance(nearest_distance(pts, observed), std, surface, normalised(self.atlas, pts))
+            scale = np.sqrt(v)[None, :]
         return Predictive(samples=sdf + scale * rng.standard_normal(sdf.shape))
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:

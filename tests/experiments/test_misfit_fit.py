@@ -32,10 +32,10 @@ def fitted(tmp_path_factory):
 def test_model_is_written_beside_the_atlas_with_provenance(fitted):
     data = json.loads((fitted / "tiny.misfit.json").read_text())
     (key, entry), = data["models"].items()
-    assert key == "laplace|likelihood=mean|prior=data|infer_noise=false"
+    assert key == "laplace|likelihood=sum|prior=data|infer_noise=false"
     # the tiny atlas cannot close every mean mesh: those cells give no nodes and no data
     assert set(entry["shapes"]) <= {f"val-{i}" for i in range(8)} and entry["cells"] == len(entry["shapes"]) >= 4
-    assert entry["points"] > 1000 and entry["converged"] and len(entry["theta"]) == 6
+    assert entry["points"] > 1000 and entry["converged"] and len(entry["theta"]) == 12
     assert len(entry["atlas_sha256"]) == 64 and entry["cohort"]
 
 
@@ -50,22 +50,23 @@ def test_misfit_predictive_widens_the_latent_one(fitted):
     shape = get_shape("test-0")
     obs = SCENARIOS.get("surface_points")(shape, np.random.default_rng(0), n=60)
     cls = METHODS.get("laplace")
-    base = dict(n_maps=2, map_steps=40, samples=60, n_predictive=40, prior="data")
+    base = dict(n_maps=2, map_steps=40, samples=60, n_predictive=40, prior="data", likelihood="sum")
     ctx = Context(seed=0, atlas=atlas)
     plain = cls(cls.make_params(base)).fit(obs, ctx)
     method = cls(cls.make_params({**base, "predictive": "misfit"}))
     method.check(obs, ctx)
     wide = method.fit(obs, ctx)
     from shapeuq.datasets.shape import nearest_distance
-    from shapeuq.methods.deepsdf.misfit import load_model, model_key
+    from shapeuq.methods.deepsdf.misfit import load_model, model_key, normalised
 
     pts = shape.vertices[2][::20]
     lat, mis = plain.predictive(pts, 2), wide.predictive(pts, 2)
     assert np.allclose(mis.mean, lat.mean, atol=1.0 * mis.std.max())
-    v = load_model(atlas, model_key("laplace", method.params)).variance(nearest_distance(pts, obs.points), lat.std, 2)
+    v = load_model(atlas, model_key("laplace", method.params)).variance(
+        nearest_distance(pts, obs.points), lat.std, 2, normalised(atlas, pts))
     # 40 draws per point: the sample variance of the sum is within ~25 % of std^2 + v on average
     assert np.mean(mis.std**2) == pytest.approx(np.mean(lat.std**2 + v), rel=0.25)
     assert np.mean(mis.std) > np.mean(lat.std)
     other = METHODS.get("nuts-numpyro")
     with pytest.raises(MethodUnavailable, match="fit-misfit"):
-        other(other.make_params({"predictive": "misfit", "prior": "data"})).check(obs, ctx)
+        other(other.make_params({"predictive": "misfit", "prior": "data", "likelihood": "sum"})).check(obs, ctx)
