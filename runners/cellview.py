@@ -154,7 +154,8 @@ def draw_cell(row: dict[str, Any], out: Path, shape_id: str | None = None, resol
         raise ValueError(f"cell {row['key'][:12]} is {row['status']} ({reason}); it has no reconstruction to "
                          "draw; the report above (shapeuq show cell KEY without --out) says why")
     shape, obs, rec, info = rebuild(cell_from_row(row), shape_id)
-    view = surface_map(shape, obs, rec, row["method_label"], resolution)
+    implicit = " (std: implicit units)" if row["params"].get("units") == "implicit" else ""
+    view = surface_map(shape, obs, rec, row["method_label"] + implicit, resolution)
     title = (f"{row['experiment']}: {row['method_label']} on {shape.id}, {row['scenario_label']}, "
              f"rep {row['repetition']} (refit in {info['fit_s']:.1f} s)")
     return surface_maps([[view]], out, title, with_points=True)
@@ -232,7 +233,7 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
     return out
 
 
-def _kind(dataset: Any, shape_id: str) -> str:
+def _kind(shape_id: str) -> str:
     """'healthy', 'dcm', ... for a cohort heart; the id's split otherwise."""
     try:
         from shapeuq.datasets.cohort import kind_of
@@ -286,10 +287,12 @@ def leaderboard_surface_maps(rows: list[dict[str, Any]], fig_dir: Path, *, max_m
                     log(f"surface map: refitting {exp}/{r['method_label']} on {shape_id}...")
                 try:
                     shape, obs, rec, _ = rebuild(cell_from_row(r), shape_id)
-                    view = surface_map(shape, obs, rec, r["method_label"], resolution)
+                    label = r["method_label"] + (" (std: implicit units)" if r["params"].get("units") == "implicit"
+                                                 else "")
+                    view = surface_map(shape, obs, rec, label, resolution)
                 except Exception as exc:  # noqa: BLE001 - one method that cannot be refitted leaves a blank view
                     view = SurfaceMap(r["method_label"], shape_id, [], [], [], [], [f"refit failed: {exc}"[:80]])
-                view.heart = f"{shape_id} ({_kind(None, shape_id)})"
+                view.heart = f"{shape_id} ({_kind(shape_id)})"
                 row_views.append(view)
             grid.append(row_views)
         path = fig_dir / f"{exp}_surface_maps.png"

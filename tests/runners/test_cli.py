@@ -416,3 +416,28 @@ def test_publish_ranks_per_condition_and_rewrites_the_readme_block(discovered, t
     page.click("#table-0-compare summary")
     page.click("#table-0-compare button")
     assert "2 paired hearts" in page.inner_text("#table-0-compare .compare-summary")
+
+
+def test_leaderboard_surface_maps_refit_one_row_per_method(discovered, tmp_path, monkeypatch):
+    from PIL import Image
+
+    from shapeuq.runners import cellview
+    from shapeuq.runners.store import Store
+
+    suite = toy_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-mean"\nlabel = "toy-mean-b"\n'
+                                 'params = { jitter = 3.0 }', 'method = "toy-raise"', 'method = "toy-truth"'])
+    results = tmp_path / "results"
+    assert main(["run", str(suite), "--quiet", "--jobs", "2", "--plugin", "shapeuq_testplugin",
+                 "--results", str(results)]) == 0
+    with Store(results, create=False) as store:
+        rows = store.rows()
+    monkeypatch.setattr(cellview, "SURFACE_MAP_CONDITIONS", {"toy": None})
+    logged = []
+    made = cellview.leaderboard_surface_maps(rows, tmp_path / "figs", log=logged.append)
+    # one method label per method (the plain one), failed and reference rows left out; the toy set has no
+    # pathological split, so one heart (the first ok cell's)
+    assert logged == ["surface map: refitting toy/toy-mean on s0..."]
+    (path,) = made["toy"]
+    w, h = Image.open(path).size
+    assert path.name == "toy_surface_maps.png" and w > h  # one row: std and |error| side by side
+    assert cellview.pathological_heart("toy") is None and cellview.pathological_heart("synthetic") == "dcm-0"
