@@ -89,6 +89,7 @@ class Atlas:
     """A trained DeepSDF atlas of the four surfaces, with a millimetre API (see module doc)."""
 
     n_surfaces = len(SURFACES)
+    engine = "auto"  # the default engine of `sdf_mm_numpy` (meshing and predictives): see there
 
     def __init__(self, net: SDFNet, training_latents: np.ndarray, meta: dict[str, Any], name: str = ""):
         self.net = net.eval()
@@ -115,13 +116,15 @@ class Atlas:
         x = (points_mm.to(torch.float32) - self._center_t) / self.scale
         return self.scale * self.net(x, z.to(torch.float32))
 
-    def sdf_mm_numpy(self, points_mm: np.ndarray, z: np.ndarray, engine: str = "auto") -> np.ndarray:
+    def sdf_mm_numpy(self, points_mm: np.ndarray, z: np.ndarray, engine: str | None = None) -> np.ndarray:
         """Like `sdf_mm_torch` for numpy inputs: (K, 4) for z (D,), (B, K, 4) for z (B, D), float32.
 
-        engine "jax" (what "auto" picks when JAX is installed) evaluates every latent against
-        fixed-size batches of points in one jitted XLA program (`sdf_mm_jax_batched`); "torch"
-        runs the torch network in memory-bounded chunks. Both compute the same float32 network.
+        engine (default: the atlas's `engine`, "auto"): "jax" (what "auto" picks when JAX is
+        installed) evaluates every latent against fixed-size batches of points in one jitted XLA
+        program (`sdf_mm_jax_batched`); "torch" runs the torch network in memory-bounded chunks.
+        Both compute the same float32 network.
         """
+        engine = self.engine if engine is None else engine
         if engine not in ENGINES:
             raise ValueError(f"unknown atlas engine {engine!r}; choose one of {', '.join(ENGINES)}")
         if engine == "jax" or (engine == "auto" and _has_jax()):

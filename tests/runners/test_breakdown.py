@@ -68,3 +68,32 @@ def test_makespan_is_a_list_schedule():
     assert makespan([1, 1], 1, startup_s=2) == 4
     with pytest.raises(ValueError):
         makespan([1], 0)
+
+
+def test_estimate_reproduces_the_measured_cells_and_scales_the_fit(discovered):
+    import dataclasses
+
+    from shapeuq.runners.estimate import estimate, report
+
+    cells = [c for c in load_suite(str(TOY_SUITE)).cells if c.method_label == "toy-mean"]
+    rows = []
+    for cell in cells:
+        r = run_cell(cell)
+        rows.append({**r, "experiment": cell.experiment, "method_label": cell.method_label, "method": cell.method,
+                     "params": cell.params, "scenario_params": cell.scenario_params,
+                     "definition": cell.definition()})
+    est = estimate(cells, rows)
+    measured = sum(r["diagnostics"]["time.total_s"] - r["diagnostics"]["time.import_s"] for r in rows) / len(rows)
+    assert [c.matched for c in est.cells] == ["experiment"] * len(cells)
+    assert est.cells[0].seconds == pytest.approx(measured, rel=1e-9)
+    # a sampler's fit scales with observed points and iterations, the rest stays as measured
+    sampler = {"chains": 2, "warmup": 10, "samples": 10}
+    rows_n = [{**r, "params": sampler, "scenario_params": {**r["scenario_params"], "n": 100}} for r in rows]
+    same = dataclasses.replace(cells[0], params=sampler, scenario_params=rows_n[0]["scenario_params"])
+    bigger = dataclasses.replace(same, params={**sampler, "chains": 4}, scenario_params={"n": 300})
+    one, two = estimate([same, bigger], rows_n).cells
+    assert two.phases["fit"] == pytest.approx(6 * one.phases["fit"])
+    assert two.seconds - one.seconds == pytest.approx(5 * one.phases["fit"])
+    unknown = dataclasses.replace(cells[0], method="nope", method_label="nope")
+    lines = report(estimate([unknown], rows), "toy", [2], startup_s=1.0)
+    assert any("no measured row" in line for line in lines)
