@@ -86,7 +86,7 @@ LAYOUTS: dict[str, Layout] = {
          "runtime_s"),
         "ece",
         (CALIBRATION_NOTE, "Truth S(., z*) with z* drawn from the atlas's data prior; observations "
-                           "s_k = S(x_k, z*) + N(0, 1 mm^2) at 100 points on its four surfaces; ordinary likelihood "
+                           "s_k = S(x_k, z*) + N(0, 4 mm^2) at 100 points on its four surfaces; ordinary likelihood "
                            "with the true zeta^2. ece_floor: the ECE the predictive gets against one of its own "
                            "held-out draws (what one replicate's ECE cannot go below); ece_near: at points within "
                            "2 mm of the true surfaces."),

@@ -22,9 +22,10 @@ import numpy as np
 SAMPLER = 'chains = 2, warmup = 50, samples = 100, n_predictive = 100, prior = "data", likelihood = "sum"'
 METHODS = {
     "laplace": 'n_maps = 8, map_steps = 150, samples = 300, n_predictive = 100, prior = "data", likelihood = "sum"',
-    "hmc-numpyro": SAMPLER,
     "nuts-numpyro": SAMPLER + ", max_tree_depth = 5",
+    "hmc-numpyro": SAMPLER,  # not fitted by default (see DEFAULT_METHODS): HMC under this likelihood is slow
 }
+DEFAULT_METHODS = ("laplace", "nuts-numpyro")
 SCENARIOS = (("surface_points", "n = 100"), ("lv_only", "n = 100"))
 SPLIT = "val"
 
@@ -61,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="shapeuq fit-misfit", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--atlas", default="default", help="atlas name or checkpoint path (default: default)")
-    ap.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated subset of {', '.join(METHODS)}")
+    ap.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                    help=f"comma-separated subset of {', '.join(METHODS)} (default: {', '.join(DEFAULT_METHODS)})")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--results", default=None, help="results directory of the validation runs "
                     "(default: results/misfit-<atlas>; resumes)")

@@ -73,7 +73,8 @@ def test_html_page_in_headless_chromium(smoke_board, browser_page, tmp_path):
     page.on("request", lambda r: requests.append(r.url))
     page.goto((smoke_board / "index.html").as_uri())
     tables = page.eval_on_selector_all("table.sortable", "ts => ts.map(t => t.id)")
-    assert len(tables) == len(EXPERIMENTS)
+    # one table per experiment, plus the control's pooled tables (ids "<experiment>-extra")
+    assert set(EXPERIMENTS) <= set(tables) and all(t in EXPERIMENTS or t.endswith("-extra") for t in tables)
     for exp in EXPERIMENTS:
         with open(smoke_board / f"{exp}.csv") as fh:
             n_rows = len(list(csv.DictReader(fh)))
