@@ -379,6 +379,12 @@ class Method(abc.ABC):
                 raise ValueError(f"{loc}{cls.name}: {exc}") from None
         return params
 
+    @classmethod
+    def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
+        """Digests of files besides the atlas that these params make the method read (they join the
+        cell's key, so that a refitted file recomputes the cells that use it); none by default."""
+        return {}
+
     def check(self, observation: Observation, context: Context) -> None:
         """Raise ObservationError if this method cannot handle the observation (before any work)."""
         if "normals" in self.needs and observation.normals is None:

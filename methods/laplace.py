@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -188,3 +189,9 @@ class Laplace(Method):
 
         super().check(observation, context)
         misfit_for(self, observation, context)
+
+    @classmethod
+    def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
+        from shapeuq.methods.deepsdf.misfit import input_digests
+
+        return input_digests(params, atlas_path)

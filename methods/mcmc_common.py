@@ -78,8 +78,8 @@ def check_predictive(predictive: str) -> None:
                          f"fitted on validation hearts), got {predictive!r}")
 
 
-def misfit_for(method: Method, observation: Observation, context: Context) -> tuple[Any, np.ndarray] | None:
-    """(misfit model, observed points) when the method's predictive is "misfit", else None.
+def misfit_for(method: Method, observation: Observation, context: Context) -> tuple[Any, Observation] | None:
+    """(misfit model, the observation) when the method's predictive is "misfit", else None.
 
     Raises MethodUnavailable (naming the command that fits one) if the atlas has no model for
     this method and setting; called from `check`, so the cell is skipped before any work.
@@ -88,7 +88,7 @@ def misfit_for(method: Method, observation: Observation, context: Context) -> tu
         return None
     from shapeuq.methods.deepsdf.misfit import load_model, model_key
 
-    return load_model(context.atlas, model_key(method.name, method.params)), observation.points
+    return load_model(context.atlas, model_key(method.name, method.params)), observation
 
 
 def predictive_noise(params: Any, zeta2: np.ndarray | None) -> np.ndarray | float | None:
@@ -204,6 +204,12 @@ class SampledLatentMethod(Method):
         super().check(observation, context)
         misfit_for(self, observation, context)
 
+    @classmethod
+    def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
+        from shapeuq.methods.deepsdf.misfit import input_digests
+
+        return input_digests(params, atlas_path)
+
     def fit(self, observation: Observation, context: Context):
         self.check(observation, context)
         p = self.params
@@ -220,7 +226,7 @@ class SampledLatentMethod(Method):
 
 
 def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerResult, params: MCMCParams,
-                          init_evals: int = 0, init_s: float = 0.0, misfit: tuple[Any, np.ndarray] | None = None):
+                          init_evals: int = 0, init_s: float = 0.0, misfit: tuple[Any, Observation] | None = None):
     """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts."""
     latents, zeta2 = split_noise(result.samples, params.infer_noise)
     diagnostics = result.diagnostics()
@@ -231,7 +237,7 @@ def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerR
 
 def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | None, params: Any,
                          diagnostics: dict[str, Any], artifacts: dict[str, np.ndarray],
-                         z_mesh: np.ndarray | None = None, misfit: tuple[Any, np.ndarray] | None = None):
+                         z_mesh: np.ndarray | None = None, misfit: tuple[Any, Observation] | None = None):
     """A LatentReconstruction from posterior draws (C, N, D) and their zeta^2 (C, N) or None.
 
     Shared by the samplers and Laplace: stores the draws (and zeta^2 with its mean and std), thins

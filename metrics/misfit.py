@@ -2,7 +2,7 @@
 
 `misfit_data` returns, at the `calibration` metric's evaluation points (same options, same
 points), the residual truth - mean, the predictive std, the distance to the nearest observed
-point, the surface index and the point itself (mm), as per-point arrays (stored as the cell's artifacts); `shapeuq
+point, the surface index, the point itself (mm) and the fit's RMS residual at the observed points, as per-point arrays (stored as the cell's artifacts); `shapeuq
 fit-misfit` reads them back from the validation runs and fits `methods.deepsdf.misfit`.
 """
 
@@ -26,6 +26,10 @@ def misfit_data(shape, observation, reconstruction, *, max_points: int | None = 
     if not reconstruction.covers:
         raise ObservationError("the reconstruction covers no surface")
     res, std, dist, surf, where = [], [], [], [], []
+    fit_res = [observation.sdf[observation.surface == s] - reconstruction.predictive(
+        observation.points[observation.surface == s], int(s)).mean for s in np.unique(observation.surface)
+        if int(s) in reconstruction.covers]
+    fit_rms = float(np.sqrt(np.mean(np.concatenate(fit_res) ** 2))) if fit_res else 0.0
     for s in reconstruction.covers:
         pts, truth = evaluation_points(shape, reconstruction, s, "mesh_nodes", max_points=max_points,
                                        resolution=resolution, seed=seed)
@@ -41,4 +45,5 @@ def misfit_data(shape, observation, reconstruction, *, max_points: int | None = 
             "residual_std_ratio": float(np.sqrt(np.mean(res**2)) / rms_std) if rms_std > 0 else None,
             "misfit_residual": res.astype(np.float32), "misfit_std": std.astype(np.float32),
             "misfit_dist": np.concatenate(dist).astype(np.float32), "misfit_surface": np.concatenate(surf).astype(np.int8),
-            "misfit_points": np.concatenate(where).astype(np.float32)}
+            "misfit_points": np.concatenate(where).astype(np.float32),
+            "misfit_fit_rms": np.full(len(res), fit_rms, dtype=np.float32)}

@@ -49,12 +49,12 @@ def collect(store, suite: str) -> dict[str, dict[str, np.ndarray]]:
         if "misfit_residual" not in arts:
             continue
         acc = out.setdefault(row["method"], {"residual": [], "std": [], "dist": [], "surface": [], "points": [],
-                                              "shapes": set(), "cells": 0})
-        for name in ("residual", "std", "dist", "surface", "points"):
+                                              "fit_rms": [], "shapes": set(), "cells": 0})
+        for name in ("residual", "std", "dist", "surface", "points", "fit_rms"):
             acc[name].append(store.load_array(arts[f"misfit_{name}"]))
         acc["shapes"].add(row["shape"])
         acc["cells"] += 1
-    return {m: {**{k: np.concatenate(v[k]) for k in ("residual", "std", "dist", "surface", "points")},
+    return {m: {**{k: np.concatenate(v[k]) for k in ("residual", "std", "dist", "surface", "points", "fit_rms")},
                 "shapes": sorted(v["shapes"]), "cells": v["cells"]} for m, v in out.items()}
 
 
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         prov = {"method": method, "settings": cls_params, "cohort": atlas.meta.get("cohort", {}).get("version"),
                 "shapes": d["shapes"], "cells": d["cells"], "scenarios": [f"{s}({p})" for s, p in SCENARIOS]}
         model = fit_misfit(d["residual"], d["std"], d["dist"], d["surface"], normalised(atlas, d["points"]),
-                           provenance=prov)
+                           d["fit_rms"], provenance=prov)
         models[model_key(method, params)] = model
         print(f"  {method}: theta {np.round(model.theta, 3).tolist()}, {model.provenance['points']} points, "
               f"mean log-likelihood {model.provenance['mean_log_likelihood']:.3f}", file=sys.stderr)

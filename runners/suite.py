@@ -98,6 +98,7 @@ class Cell:
     unavailable: str | None = None
     atlas_sha256: str = ""
     dataset_version: str = "unversioned"
+    inputs: dict[str, str] = field(default_factory=dict)  # digests of files the method reads besides the atlas
     key: str = field(default="", compare=False)
 
     def definition(self) -> dict[str, Any]:
@@ -110,6 +111,7 @@ class Cell:
             "repetition": self.repetition, "seed": self.seed, "atlas": self.atlas,
             "atlas_sha256": self.atlas_sha256,
             "metrics": {name: self.metric_options.get(name, {}) for name in self.metrics},
+            **({"inputs": self.inputs} if self.inputs else {}),
         }
 
     def with_key(self) -> Cell:
@@ -275,6 +277,13 @@ def _check_constraint(val: Any, rule: dict, check: _Checker, where: str) -> None
 
 
 _DIGESTS: dict[tuple, str] = {}
+
+
+def atlas_path(atlas: str):
+    """The checkpoint file an atlas name or path stands for."""
+    from shapeuq.methods.deepsdf.atlas import resolve
+
+    return resolve(atlas)
 
 
 def atlas_digest(atlas: str, check: _Checker) -> str:
@@ -444,6 +453,7 @@ def load_suite(name_or_path: str) -> Suite:
         for mname, mlabel, mparams, m_timeout in methods:
             cls = core.METHODS.get(mname)
             unavailable = discovery.method_unavailable(mname)
+            inputs = cls.input_digests(mparams, str(atlas_path(atlas))) if atlas_sha256 != "missing" else {}
             for sname, slabel, sparams in scenarios:
                 modules = tuple(dict.fromkeys(
                     base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]))
@@ -457,7 +467,7 @@ def load_suite(name_or_path: str) -> Suite:
                             timeout_s=m_timeout, metrics=tuple(metric_names),
                             metric_options=options, modules=modules, reference=bool(cls.reference),
                             unavailable=unavailable, atlas_sha256=atlas_sha256,
-                            dataset_version=ds_version,
+                            dataset_version=ds_version, inputs=inputs,
                         ).with_key())
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):

@@ -4,12 +4,16 @@ The latent posterior only knows what the atlas can represent; on a real heart th
 dominates the error, and it is larger where the data are far (the RV seen from LV points) and on
 some surfaces more than others. The field e models it. Its variance at a query point x is
 
-    v(x) = exp(a_{j} + b log(1 + d(x) / D0) + c log(sigma(x) + S0) + g . u(x) + h . u(x)^2),
+    v(x) = exp(a_{j} + b log(1 + d(x) / D0) + c log(sigma(x) + S0) + g . u(x) + h . u(x)^2
+               + k log(rho + S0)),
 
 j the surface, d(x) the distance (mm) to the nearest observed point, sigma(x) the latent
 predictive's own std at x, u(x) = (x - centre) / scale the position in the atlas's normalised
-frame (where in the heart the atlas tends to misfit: base, apex, septum), u^2 elementwise.
-theta = (a_0..a_3, b, c, g_1..g_3, h_1..h_3) is fitted by maximum likelihood,
+frame (where in the heart the atlas tends to misfit: base, apex, septum), u^2 elementwise, and rho
+the RMS residual of the posterior mean at the observed points, s_k - S(x_k, z-bar) (one number per
+fit: an atlas that cannot fit the data it sees misfits elsewhere too, which is what should widen
+the predictive on a heart unlike the training hearts). theta = (a_0..a_3, b, c, g_1..g_3,
+h_1..h_3, k) is fitted by maximum likelihood,
 
     max_theta  sum_i log N(r_i; 0, sigma_i^2 + v_theta(x_i)),   r_i = truth_i - mean_i,
 
@@ -39,12 +43,13 @@ from shapeuq.core.types import SURFACES, MethodUnavailable
 
 D0_MM = 10.0   # distance scale of the data-distance feature
 S0_MM = 0.05   # floor of the posterior-std feature (a MAP's std is 0)
-N_THETA = len(SURFACES) + 2 + 6
+N_THETA = len(SURFACES) + 2 + 6 + 1
 
 
-def features(dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray, position: np.ndarray) -> np.ndarray:
-    """Design matrix (K, 12): one-hot surface, log(1 + d / D0), log(sigma + S0), u, u^2
-    (`position` u: (K, 3) points in the atlas's normalised frame)."""
+def features(dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray, position: np.ndarray,
+             fit_rms: np.ndarray | float) -> np.ndarray:
+    """Design matrix (K, 13): one-hot surface, log(1 + d / D0), log(sigma + S0), u, u^2, log(rho + S0)
+    (`position` u: (K, 3) points in the atlas's normalised frame; `fit_rms` rho: one value or one per point)."""
     d = np.asarray(dist, dtype=np.float64).reshape(-1)
     s = np.asarray(post_std, dtype=np.float64).reshape(-1)
     j = np.asarray(surface, dtype=np.int64).reshape(-1)
@@ -59,6 +64,7 @@ def features(dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray, positi
     x[:, k + 1] = np.log(s + S0_MM)
     x[:, k + 2:k + 5] = u
     x[:, k + 5:k + 8] = u * u
+    x[:, k + 8] = np.log(np.broadcast_to(np.asarray(fit_rms, dtype=np.float64), d.shape) + S0_MM)
     return x
 
 
@@ -81,11 +87,11 @@ class MisfitModel:
     provenance: dict[str, Any] = field(default_factory=dict)
 
     def variance(self, dist: np.ndarray, post_std: np.ndarray, surface: np.ndarray | int,
-                 position: np.ndarray) -> np.ndarray:
+                 position: np.ndarray, fit_rms: np.ndarray | float) -> np.ndarray:
         """v(x) in mm^2 at points with these features (surface: one index for all, or one per point;
-        position: normalised atlas-frame coordinates, see `normalised`)."""
+        position: normalised atlas-frame coordinates, see `normalised`; fit_rms: see `fit_residual_rms`)."""
         s = np.broadcast_to(np.asarray(surface), np.shape(dist))
-        return np.exp(features(dist, post_std, s, position) @ self.theta)
+        return np.exp(features(dist, post_std, s, position, fit_rms) @ self.theta)
 
     def to_json(self) -> dict[str, Any]:
         return {"theta": [float(t) for t in self.theta], "d0_mm": D0_MM, "s0_mm": S0_MM, **self.provenance}
@@ -103,8 +109,14 @@ def normalised(atlas: Any, points_mm: np.ndarray) -> np.ndarray:
     return (np.asarray(points_mm, dtype=np.float64) - atlas.center) / atlas.scale
 
 
+def fit_residual_rms(mean_at_observed: np.ndarray, targets: np.ndarray) -> float:
+    """rho: RMS of s_k - (posterior mean at x_k) over the observed points (mm)."""
+    r = np.asarray(targets, dtype=np.float64) - np.asarray(mean_at_observed, dtype=np.float64)
+    return float(np.sqrt(np.mean(r * r)))
+
+
 def fit_misfit(residual: np.ndarray, post_std: np.ndarray, dist: np.ndarray, surface: np.ndarray,
-               position: np.ndarray, provenance: dict[str, Any] | None = None) -> MisfitModel:
+               position: np.ndarray, fit_rms: np.ndarray, provenance: dict[str, Any] | None = None) -> MisfitModel:
     """Maximum-likelihood theta (L-BFGS on the exact gradient) from per-point residuals and features."""
     from scipy.optimize import minimize
 
@@ -114,7 +126,7 @@ def fit_misfit(residual: np.ndarray, post_std: np.ndarray, dist: np.ndarray, sur
         raise ValueError(f"fitting the misfit model needs at least {4 * N_THETA} points, got {len(r)}")
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(s))):
         raise ValueError("residuals and stds must be finite")
-    x = features(dist, s, surface, position)
+    x = features(dist, s, surface, position, fit_rms)
     theta0 = np.zeros(N_THETA)
     theta0[:len(SURFACES)] = np.log(max(np.mean(r * r), 1e-6))
     res = minimize(negative_log_likelihood, theta0, args=(x, r, s), jac=True, method="L-BFGS-B",
@@ -154,6 +166,14 @@ def save_models(atlas_path: str | Path, models: dict[str, MisfitModel]) -> Path:
         data["models"][key] = entry
     out.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
     return out
+
+
+def input_digests(params: dict[str, Any], atlas_path: str) -> dict[str, str]:
+    """{"misfit_sha256": digest of `<atlas>.misfit.json` (or "missing")} when params ask for the misfit predictive."""
+    if params.get("predictive") != "misfit":
+        return {}
+    file = misfit_path(atlas_path)
+    return {"misfit_sha256": file_sha256(file) if file.is_file() else "missing"}
 
 
 def load_model(atlas: Any, key: str) -> MisfitModel:

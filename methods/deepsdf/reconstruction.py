@@ -24,15 +24,15 @@ class LatentReconstruction(Reconstruction):
     noise_var: None (the predictive is S(x, z) over the samples) or the noise variance in mm^2 of
         each sample, (S,) or a scalar: the predictive adds N(0, noise_var) to each sample's value,
         with draws seeded by the query points (the same points give the same numbers).
-    misfit: None, or (MisfitModel, observed points (K, 3)): the predictive adds N(0, v(x)) to each
-        sample, v from the distance to the nearest observed point, the surface, the samples' std and
-        the position in the atlas's frame.
+    misfit: None, or (MisfitModel, the Observation): the predictive adds N(0, v(x)) to each
+        sample, v from the distance to the nearest observed point, the surface, the samples' std,
+        the position in the atlas's frame and how well the draws fit the observed points.
     """
 
     def __init__(self, atlas: Any, z_samples: np.ndarray, *, z_mesh: np.ndarray | None = None,
                  mesh_resolution: int = 128, covers: tuple[int, ...] = tuple(range(len(SURFACES))),
                  diagnostics: dict[str, Any] | None = None, artifacts: dict[str, np.ndarray] | None = None,
-                 noise_var: np.ndarray | float | None = None, misfit: tuple[Any, np.ndarray] | None = None):
+                 noise_var: np.ndarray | float | None = None, misfit: tuple[Any, Any] | None = None):
         super().__init__(covers, diagnostics, artifacts)
         z = np.asarray(z_samples, dtype=np.float32)
         d = atlas.latent_dim
@@ -54,6 +54,7 @@ class LatentReconstruction(Reconstruction):
         if misfit is not None and (self.is_point or noise_var is not None):
             raise ValueError("the misfit field needs posterior samples and replaces the observation noise")
         self.misfit = misfit
+        self._rho: float | None = None
 
     @property
     def is_point(self) -> bool:
@@ -74,11 +75,23 @@ class LatentReconstruction(Reconstruction):
             from shapeuq.datasets.shape import nearest_distance
             from shapeuq.methods.deepsdf.misfit import normalised
 
-            model, observed = self.misfit
+            model, obs = self.misfit
             std = sdf.std(axis=0, ddof=1) if len(sdf) > 1 else np.zeros(sdf.shape[1])
-            v = model.variance(nearest_distance(pts, observed), std, surface, normalised(self.atlas, pts))
+            v = model.variance(nearest_distance(pts, obs.points), std, surface, normalised(self.atlas, pts),
+                               self._fit_rms())
             scale = np.sqrt(v)[None, :]
         return Predictive(samples=sdf + scale * rng.standard_normal(sdf.shape))
+
+    def _fit_rms(self) -> float:
+        """rho of the misfit model: RMS residual of the posterior mean at the observed points (cached)."""
+        if self._rho is None:
+            from shapeuq.methods.deepsdf.misfit import fit_residual_rms
+
+            obs = self.misfit[1]
+            values = self.atlas.sdf_mm_numpy(obs.points, self.z_samples).astype(np.float64)  # (S, K, 4)
+            mean = values.mean(axis=0)[np.arange(len(obs.points)), obs.surface]
+            self._rho = fit_residual_rms(mean, obs.sdf)
+        return self._rho
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
         return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution)

@@ -35,7 +35,7 @@ def test_model_is_written_beside_the_atlas_with_provenance(fitted):
     assert key == "laplace|likelihood=sum|prior=data|infer_noise=false"
     # the tiny atlas cannot close every mean mesh: those cells give no nodes and no data
     assert set(entry["shapes"]) <= {f"val-{i}" for i in range(8)} and entry["cells"] == len(entry["shapes"]) >= 4
-    assert entry["points"] > 1000 and entry["converged"] and len(entry["theta"]) == 12
+    assert entry["points"] > 1000 and entry["converged"] and len(entry["theta"]) == 13
     assert len(entry["atlas_sha256"]) == 64 and entry["cohort"]
 
 
@@ -57,13 +57,15 @@ def test_misfit_predictive_widens_the_latent_one(fitted):
     method.check(obs, ctx)
     wide = method.fit(obs, ctx)
     from shapeuq.datasets.shape import nearest_distance
-    from shapeuq.methods.deepsdf.misfit import load_model, model_key, normalised
+    from shapeuq.methods.deepsdf.misfit import fit_residual_rms, load_model, model_key, normalised
 
     pts = shape.vertices[2][::20]
     lat, mis = plain.predictive(pts, 2), wide.predictive(pts, 2)
     assert np.allclose(mis.mean, lat.mean, atol=1.0 * mis.std.max())
+    on_data = np.concatenate([plain.predictive(obs.points[obs.surface == j], j).mean for j in range(4)])
+    rho = fit_residual_rms(on_data, np.concatenate([obs.sdf[obs.surface == j] for j in range(4)]))
     v = load_model(atlas, model_key("laplace", method.params)).variance(
-        nearest_distance(pts, obs.points), lat.std, 2, normalised(atlas, pts))
+        nearest_distance(pts, obs.points), lat.std, 2, normalised(atlas, pts), rho)
     # 40 draws per point: the sample variance of the sum is within ~25 % of std^2 + v on average
     assert np.mean(mis.std**2) == pytest.approx(np.mean(lat.std**2 + v), rel=0.25)
     assert np.mean(mis.std) > np.mean(lat.std)
