@@ -2,19 +2,24 @@
 
 Unknowns f at the grid nodes with trilinear interpolation. Likelihood per input point p_i with
 outward normal n_i: f(p_i) ~ N(0, point_sigma^2) and grad f(p_i) ~ N(n_i, Sigma_i) with
-Sigma_i = normal_sigma^2 n n^T + tangent_sigma^2 (I - n n^T). Prior: the Hessian energy of
-Smooth Signed Distance (Calakli & Taubin 2011), p(f) ~ exp(-alpha/2 int ||Hess f||_F^2 dV), plus
-a weak ridge f ~ N(0, prior_std^2) that makes it proper (the Hessian energy leaves affine
-functions free).
+Sigma_i = normal_sigma^2 n n^T + tangent_sigma^2 (I - n n^T). Prior: Gaussian with mean m (the
+far field: the distance to the points' bounding box, 0 inside it) and the energy of Smooth Signed
+Distance (Calakli & Taubin 2011) on f - m, exp(-alpha/2 int ||Hess (f - m)||_F^2 dV), plus a weak
+ridge (mean square of f - m over the box) / prior_std^2 that makes it proper.
 
-Discretisation: int ||Hess f||^2 dV ~ h^3 f^T L^2 f with L = G^T G the Neumann Laplacian of
+Why the far field: the DCT prior below reflects f - m evenly at the grid faces, so f - m is
+flat there; with m = 0 the reconstruction bent back below zero near the faces and corners and
+grew spurious surfaces reaching the box. SSD's own formulation (natural boundary conditions)
+extends f affinely outward, which m restores: f keeps growing like a distance away from the data.
+
+Discretisation: int ||Hess g||^2 dV ~ h^3 g^T L^2 g with L = G^T G the Neumann Laplacian of
 forward differences; the mixed terms are the exact cell differences, the pure second
-differences use reflecting rows at the grid faces (a small penalty on the normal derivative a
-margin away from the data). This prior precision Q = alpha h^3 L^2 + I/prior_std^2 is
-diagonalised by the orthonormal DCT-II, which makes the posterior exact and cheap by Woodbury:
-with J the (4P, N) rows of values and gradients at the points (each a separable stencil),
+differences use reflecting rows at the grid faces. This prior precision Q = alpha h^3 L^2 +
+I / (N prior_std^2) is diagonalised by the orthonormal DCT-II, which makes the posterior exact
+and cheap by Woodbury: with J the (4P, N) rows of values and gradients at the points (each a
+separable stencil),
 
-    mean   = Q^-1 J^T C^-1 y,                  C = S^-1 + J Q^-1 J^T   (4P x 4P, dense)
+    mean   = m + Q^-1 J^T C^-1 (y - J m),      C = S^-1 + J Q^-1 J^T   (4P x 4P, dense)
     var    = diag(Q^-1) - diag(Q^-1 J^T C^-1 J Q^-1)
 
 diag(Q^-1) is a Kronecker-squared DCT of 1/eig(Q); the second term is a sum of squares of
@@ -88,10 +93,30 @@ def likelihood_covariance(normals: np.ndarray, point_sigma: float, normal_sigma:
     return s
 
 
+def ridge_precision(grid: Grid, prior_std: float) -> float:
+    """Per-node precision of the ridge: 1 / (N prior_std^2), so that the ridge is the mean square
+    of f - m over the box divided by prior_std^2 (a constant offset has std prior_std whatever
+    the grid size; a per-node 1/prior_std^2 grew N-fold with the grid and flattened f)."""
+    return 1.0 / (grid.size * prior_std ** 2)
+
+
 def prior_eigenvalues(grid: Grid, smoothness: float, prior_std: float) -> np.ndarray:
-    """Eigenvalues (nx, ny, nz) of Q = alpha h^3 L^2 + I / prior_std^2 in the DCT-II basis."""
+    """Eigenvalues (nx, ny, nz) of Q = alpha h^3 L^2 + ridge I in the DCT-II basis."""
     lam = neumann_eigenvalues(grid)
-    return smoothness * grid.h ** 3 * lam ** 2 + 1.0 / prior_std ** 2
+    return smoothness * grid.h ** 3 * lam ** 2 + ridge_precision(grid, prior_std)
+
+
+def far_field(grid: Grid, points: np.ndarray) -> np.ndarray:
+    """The prior mean m (nx, ny, nz): the distance (mm) to the points' bounding box, 0 inside it.
+
+    Positive where no observed surface is, with slope 1 outward like a distance, and neutral over
+    the data, so inside the box the prior is SSD's while outside f grows instead of bending back.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    x = grid.nodes()
+    out = np.maximum(lo - x, 0.0) + np.maximum(x - hi, 0.0)
+    return np.linalg.norm(out, axis=1).reshape(grid.shape)
 
 
 def prior_variance(grid: Grid, q_eig: np.ndarray) -> np.ndarray:
@@ -120,9 +145,11 @@ def bssd(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sigma: fl
     k = 0.5 * (k + k.T)
     c = likelihood_covariance(nrm, point_sigma, normal_sigma, tangent_sigma) + k
     chol = scipy.linalg.cho_factor(c, lower=True)
-    y = np.concatenate([np.zeros(p), nrm[:, 0], nrm[:, 1], nrm[:, 2]])
+    # prior mean m (the far field); the posterior mean is m + Q^-1 J^T C^-1 (y - J m)
+    mu0 = far_field(grid, pts)
+    y = np.concatenate([np.zeros(p), nrm[:, 0], nrm[:, 1], nrm[:, 2]]) - j @ mu0.reshape(-1)
     beta = scipy.linalg.cho_solve(chol, y)
-    mean = dct_solve((j.T @ beta).reshape(grid.shape), q_eig, workers=workers)
+    mean = mu0 + dct_solve((j.T @ beta).reshape(grid.shape), q_eig, workers=workers)
     var = None
     if variance:
         # diag(Q^-1 J^T C^-1 J Q^-1) = sum_k (Q^-1 J^T Lc^-T e_k)^2, on the nodes J touches
@@ -143,9 +170,9 @@ def bssd(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sigma: fl
 def bssd_dense(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sigma: float,
                normal_sigma: float, tangent_sigma: float, smoothness: float,
                prior_std: float) -> BSSDField:
-    """The same posterior by one dense solve of A = Q + J^T S^-1 J (tiny grids; a test reference).
+    """The same posterior by one dense inverse of A = Q + J^T S^-1 J (tiny grids; a test reference).
 
-    Q is assembled here from the difference matrices, not from the DCT.
+    Q is assembled here from the difference matrices, not from the DCT; mean = m + A^-1 J^T S^-1 (y - J m).
     """
     from .spsr import _gradient_matrix
 
@@ -154,14 +181,16 @@ def bssd_dense(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sig
     p = len(pts)
     g, _ = _gradient_matrix(grid)
     lap = (g.T @ g).toarray()
-    q = smoothness * grid.h ** 3 * lap @ lap + np.eye(grid.size) / prior_std ** 2
+    ridge = 1.0 / (grid.size * prior_std ** 2)
+    q = smoothness * grid.h ** 3 * lap @ lap + ridge * np.eye(grid.size)
     _, j = point_rows(grid, pts)
     jd = j.toarray()
     s_inv = np.linalg.inv(likelihood_covariance(nrm, point_sigma, normal_sigma, tangent_sigma))
     y = np.concatenate([np.zeros(p), nrm[:, 0], nrm[:, 1], nrm[:, 2]])
     a = q + jd.T @ s_inv @ jd
     cov = np.linalg.inv(a)
-    mean = (cov @ (jd.T @ (s_inv @ y))).reshape(grid.shape)
+    m = far_field(grid, pts).reshape(-1)
+    mean = (m + cov @ (jd.T @ (s_inv @ (y - jd @ m)))).reshape(grid.shape)
     return BSSDField(mean=mean, var=np.diag(cov).reshape(grid.shape))
 
 
@@ -175,8 +204,9 @@ class BSSD(Method):
     `tangent_sigma` the stds of grad f along and across the given normal; `smoothness` the
     Hessian-energy precision alpha in units of 1/extent (alpha = smoothness / extent, which keeps
     the balance of prior and data independent of the shape's size); `prior_scale` the weak ridge
-    std of f in units of the extent. Defaults keep the mean |grad f| at the points in the authors'
-    recommended [0.9, 0.98] on typical clouds (reported as `grad_norm_*` in the diagnostics).
+    std of f - m (root mean square over the box) in units of the extent; m is `far_field`.
+    Defaults keep the mean |grad f| at the points in the authors' recommended [0.9, 0.98] on
+    typical clouds (reported as `grad_norm_*` in the diagnostics).
     `units="distance"` (method `bssd-dist`) divides mean and std by |grad mean|.
     Cost per surface: O(P N log N + P^3) time and O(N + P^2) memory (about 30 s and 0.6 GB at
     64^3 with 200 points, one core).
@@ -200,7 +230,7 @@ class BSSD(Method):
                     raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
     needs = frozenset({"normals"})
-    version = "1"
+    version = "2"
 
     def fit(self, observation: Observation, context: Context) -> GridReconstruction:
         self.check(observation, context)

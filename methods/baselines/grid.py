@@ -5,7 +5,8 @@ Fields live on the nodes of a uniform grid, stored as (nx, ny, nz) arrays with a
 This module holds what both baselines need: fitting a grid to points with a margin, trilinear
 interpolation (values and gradients, as sparse matrices), the Neumann grid Laplacian
 `L = G^T G` of forward differences and its exact solver by the orthonormal DCT-II, marching
-cubes of the mean, and `GridReconstruction`, the Reconstruction of per-surface mean/std fields.
+cubes of the mean with the rule of which components the data supports (`claimed_surface`), and
+`GridReconstruction`, the Reconstruction of per-surface mean/std fields.
 """
 
 from __future__ import annotations
@@ -127,9 +128,14 @@ def difference_matrix(n: int, h: float) -> np.ndarray:
     return d
 
 
+def neumann_eigenvalues_1d(n: int, h: float) -> np.ndarray:
+    """Eigenvalues (n,) of the 1D Neumann Laplacian D^T D (forward differences, spacing h) in the DCT-II basis."""
+    return 4.0 / h ** 2 * np.sin(np.pi * np.arange(n) / (2 * n)) ** 2
+
+
 def neumann_eigenvalues(grid: Grid) -> np.ndarray:
     """Eigenvalues (nx, ny, nz) of L = G^T G (forward differences) in the DCT-II basis."""
-    lam = [4.0 / grid.h ** 2 * np.sin(np.pi * np.arange(n) / (2 * n)) ** 2 for n in grid.shape]
+    lam = [neumann_eigenvalues_1d(n, grid.h) for n in grid.shape]
     return lam[0][:, None, None] + lam[1][None, :, None] + lam[2][None, None, :]
 
 
@@ -180,13 +186,77 @@ def marching_cubes(grid: Grid, field: np.ndarray, resolution: int | None = None,
     return verts + np.asarray(grid.corner), faces.astype(np.int64)
 
 
+def mesh_components(n_vertices: int, faces: np.ndarray) -> np.ndarray:
+    """Connected-component label (V,) of each vertex of a triangle mesh (shared vertices connect)."""
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    adj = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, n_vertices))
+    return connected_components(adj, directed=False)[1]
+
+
+NEAR_DATA_CELLS = 2.0
+NEAR_DATA_EXTENT = 0.1
+
+
+def near_data_tolerance(grid: Grid, points: np.ndarray) -> float:
+    """Largest distance (mm) from the data at which a mesh component still counts as observed:
+    max(2 grid cells, 10 % of the points' largest extent)."""
+    extent = float(np.ptp(np.asarray(points).reshape(-1, 3), axis=0).max())
+    return max(NEAR_DATA_CELLS * grid.h, NEAR_DATA_EXTENT * extent)
+
+
+def claimed_surface(vertices: np.ndarray, faces: np.ndarray, grid: Grid, points: np.ndarray,
+                    tolerance: float | None = None) -> tuple[np.ndarray, np.ndarray, str]:
+    """The part of a level-set mesh that the data supports: the components that neither touch
+    the grid box (an open level set, cut by the box) nor stay farther than `tolerance` mm
+    (default `near_data_tolerance`) from every observed point (a blob the data never saw).
+
+    Returns (vertices, faces, note): note says what was dropped ("" if nothing). When nothing is
+    left the mesh is empty, as for a level set that was not found (the metrics report it).
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return v, f, ""
+    tol = near_data_tolerance(grid, points) if tolerance is None else float(tolerance)
+    label = mesh_components(len(v), f)
+    n = int(label.max()) + 1
+    eps = 1e-6 * grid.h
+    on_box = np.any((v <= np.asarray(grid.corner) + eps) | (v >= grid.upper - eps), axis=1)
+    touches = np.bincount(label, weights=on_box, minlength=n) > 0
+    dist = cKDTree(np.asarray(points, dtype=np.float64).reshape(-1, 3)).query(v)[0]
+    closest = np.full(n, np.inf)
+    np.minimum.at(closest, label, dist)
+    far = ~touches & (closest > tol)
+    keep = ~touches & ~far
+    why = []
+    if touches.any():
+        why.append(f"{int(touches.sum())} of {n} components reach the grid box (open level set)")
+    if far.any():
+        why.append(f"{int(far.sum())} of {n} lie farther than {tol:.1f} mm from every observed point")
+    note = "; ".join(why)
+    if not keep.any():
+        note += "; no surface left (more points on this surface or a larger grid margin may close it)"
+    vmask = keep[label]
+    fmask = vmask[f[:, 0]]
+    new_index = np.cumsum(vmask) - 1
+    return v[vmask], new_index[f[fmask]], note
+
+
 @dataclass
 class SurfaceField:
-    """One reconstructed surface: its grid, mean and std node fields (raw implicit units)."""
+    """One reconstructed surface: its grid, mean and std node fields (raw implicit units) and the
+    observed points it was fitted to (the mesh keeps only what they support)."""
 
     grid: Grid
     mean: np.ndarray
     std: np.ndarray
+    points: np.ndarray | None = None
 
 
 class GridReconstruction(Reconstruction):
@@ -195,7 +265,9 @@ class GridReconstruction(Reconstruction):
     `units="implicit"` returns the raw implicit and its std (what the baselines' papers score);
     `units="distance"` divides both by |grad mean| at the query point, so that they read as mm
     (neither implicit is a distance). `in_units(u)` gives the same fields in the other units.
-    Surfaces without a field are not covered.
+    Surfaces without a field are not covered. The mesh is marching cubes of the mean reduced to
+    `claimed_surface` (no component touching the grid box or far from every observed point), so
+    that the geometry and the mesh-node calibration see only surfaces the method claims.
     """
 
     def __init__(self, fields: dict[int, SurfaceField], units: str = "implicit",
@@ -222,7 +294,13 @@ class GridReconstruction(Reconstruction):
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
         fld = self.fields[surface]
-        return marching_cubes(fld.grid, fld.mean, resolution)
+        v, f = marching_cubes(fld.grid, fld.mean, resolution)
+        if fld.points is None:
+            return v, f
+        v, f, note = claimed_surface(v, f, fld.grid, fld.points)
+        if note:
+            self.diagnostics[f"mesh_dropped_{SURFACES[surface]}"] = note
+        return v, f
 
     def __repr__(self) -> str:
         names = ", ".join(SURFACES[s] for s in self.covers)
@@ -264,7 +342,7 @@ def reconstruct_surfaces(observation, solve, *, units: str) -> GridReconstructio
                              "every point needs an oriented normal")
         t0 = time.perf_counter()
         grid, mean, std = solve(pts, nrm / norm)
-        fields[s] = SurfaceField(grid=grid, mean=mean, std=std)
+        fields[s] = SurfaceField(grid=grid, mean=mean, std=std, points=pts)
         name = SURFACES[s]
         diag[f"fit_s_{name}"] = time.perf_counter() - t0
         diag[f"grad_norm_{name}"] = float(np.mean(np.linalg.norm(interpolate_gradient(grid, mean, pts), axis=1)))

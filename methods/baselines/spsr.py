@@ -36,7 +36,7 @@ from shapeuq.core.types import Context, Method, Observation
 
 from .grid import (
     Grid, GridReconstruction, check_grid_params, dct_matrix, dct_solve, difference_matrix, fit_grid,
-    forward_difference_adjoint, neumann_eigenvalues, reconstruct_surfaces, trilinear_matrix,
+    forward_difference_adjoint, neumann_eigenvalues, neumann_eigenvalues_1d, reconstruct_surfaces, trilinear_matrix,
 )
 
 EPS = 1e-6  # the reference's regulariser of the Laplacian's constant null space
@@ -179,7 +179,7 @@ def _variance_scalable(grid: Grid, k2, dinv: np.ndarray, sigma: float, lam: np.n
     h, scale = grid.h, 1.5 * grid.h
     n = grid.shape
     vb = [dct_matrix(m) for m in n]
-    mu = [4.0 / h ** 2 * np.sin(np.pi * np.arange(m) / (2 * m)) ** 2 for m in n]
+    mu = [neumann_eigenvalues_1d(m, h) for m in n]
     x_min = min(m[1] for m in mu) + EPS
     x_max = sum(m.max() for m in mu) + EPS
     t, w = exponential_sum(x_min, x_max)
@@ -255,7 +255,7 @@ class SPSR(Method):
                 raise ValueError("sigma must be > 0 and sigma_n >= 0")
 
     needs = frozenset({"normals"})
-    version = "1"
+    version = "2"
 
     def fit(self, observation: Observation, context: Context) -> GridReconstruction:
         self.check(observation, context)

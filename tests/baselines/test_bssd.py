@@ -33,7 +33,7 @@ def test_prior_variance_is_the_diagonal_of_the_inverse_prior():
     grid = Grid(corner=(0.0,) * 3, h=0.7, shape=(5, 6, 7))
     g, _ = _gradient_matrix(grid)
     lap = (g.T @ g).toarray()
-    q = 0.3 * grid.h ** 3 * lap @ lap + np.eye(grid.size) / 4.0
+    q = 0.3 * grid.h ** 3 * lap @ lap + np.eye(grid.size) / (4.0 * grid.size)
     eig = prior_eigenvalues(grid, 0.3, 2.0)
     np.testing.assert_allclose(prior_variance(grid, eig).reshape(-1), np.diag(np.linalg.inv(q)), rtol=1e-10)
 
@@ -94,3 +94,34 @@ def test_deterministic(sphere_obs):
     b = BSSD(params).fit(sphere_obs, Context()).predictive(q, 0)
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.std, b.std)
+
+
+def test_sphere_grid64_one_component_and_positive_far_field(sphere_cloud):
+    """200 points on a 30 mm sphere at grid 64: one closed component, f > 0 on the whole box."""
+    from shapeuq.methods.baselines.grid import GridReconstruction, SurfaceField
+
+    pts, nrm = sphere_cloud(200, radius=30.0)
+    prm = BSSD.Params()
+    extent = float(np.ptp(pts, axis=0).max())
+    grid = fit_grid(pts, 64, prm.margin)
+    fld = bssd(pts, nrm, grid, **HYPER, smoothness=prm.smoothness / extent,
+               prior_std=prm.prior_scale * extent, variance=False)
+    m = fld.mean
+    for face in (m[0], m[-1], m[:, 0], m[:, -1], m[:, :, 0], m[:, :, -1]):
+        assert face.min() > 5.0  # mm: the far field stays outside
+    rec = GridReconstruction({0: SurfaceField(grid, m, np.ones(grid.shape), points=pts)})
+    v, f = rec.mesh(0)
+    assert len(trimesh.Trimesh(v, f, process=False).split(only_watertight=False)) == 1
+    err = np.abs(np.linalg.norm(v, axis=1) - 30.0)
+    # the largest errors sit in the widest gap of the sample (11 mm from any point)
+    assert np.mean(err < 0.5) > 0.99 and err.max() < 1.0 and err.mean() < 0.1
+
+
+def test_far_field_is_the_distance_to_the_points_box():
+    from shapeuq.methods.baselines.bssd import far_field
+
+    grid = Grid(corner=(-3.0,) * 3, h=1.0, shape=(7,) * 3)
+    pts = np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    m = far_field(grid, pts)
+    assert m[3, 3, 3] == 0.0 and m[4, 4, 4] == 0.0
+    assert m[6, 3, 3] == pytest.approx(2.0) and m[0, 0, 0] == pytest.approx(np.sqrt(12.0))

@@ -100,3 +100,41 @@ def test_distance_units_divide_by_gradient_norm():
         rec.predictive(pts, 0)
     with pytest.raises(ValueError, match="units"):
         GridReconstruction({1: fld}, units="mm")
+
+
+def _sphere_field(g: Grid, radius: float = 1.0) -> np.ndarray:
+    return (np.linalg.norm(g.nodes(), axis=1) - radius).reshape(g.shape)
+
+
+def test_claimed_surface_drops_far_blobs_and_open_sheets():
+    from shapeuq.methods.baselines.grid import claimed_surface, mesh_components
+
+    g = Grid(corner=(-2.0,) * 3, h=4.0 / 39, shape=(40,) * 3)
+    x = g.nodes()
+    f = _sphere_field(g).reshape(-1)
+    blob = np.linalg.norm(x - [1.4, 1.4, -1.4], axis=1) - 0.2  # a closed blob far from the data
+    slab = 1.85 - x[:, 2]  # negative for z > 1.85: a sheet that reaches the box
+    field = np.minimum(np.minimum(f, blob), slab).reshape(g.shape)
+    v, faces = marching_cubes(g, field)
+    assert mesh_components(len(v), faces).max() + 1 == 3
+    data = np.random.default_rng(0).normal(size=(200, 3))
+    data /= np.linalg.norm(data, axis=1, keepdims=True)  # observed points on the unit sphere
+    kv, kf, note = claimed_surface(v, faces, g, data)
+    assert "1 of 3 components reach the grid box" in note and "1 of 3 lie farther" in note
+    assert mesh_components(len(kv), kf).max() + 1 == 1
+    np.testing.assert_allclose(np.linalg.norm(kv, axis=1), 1.0, atol=0.02)
+    assert kf.max() < len(kv) and len(kf) == np.sum(np.all(np.linalg.norm(v[faces], axis=2) < 1.1, axis=1))
+    for only, why in ((slab, "reach the grid box"), (blob, "farther than")):
+        ov, of, note = claimed_surface(*marching_cubes(g, only.reshape(g.shape)), g, data)
+        assert ov.shape == (0, 3) and of.shape == (0, 3) and why in note and "no surface left" in note
+
+
+def test_grid_reconstruction_mesh_applies_the_rule():
+    g = Grid(corner=(-2.0,) * 3, h=4.0 / 29, shape=(30,) * 3)
+    x = g.nodes()
+    field = np.minimum(_sphere_field(g).reshape(-1), np.linalg.norm(x - [1.5, 1.5, -1.5], axis=1) - 0.2)
+    data = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+    rec = GridReconstruction({0: SurfaceField(g, field.reshape(g.shape), np.ones(g.shape), points=data)})
+    v, _ = rec.mesh(0)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=0.03)
+    assert "farther than" in rec.diagnostics["mesh_dropped_lv_endo"]
