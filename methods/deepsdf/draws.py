@@ -7,7 +7,8 @@ function itself, S(x, z*) (`AtlasShape.sdf`), so a sampler run on observations o
 miscalibration it shows is inference error, not model misfit.
 
 A draw whose four level sets do not all close inside the atlas's box at MESH_RESOLUTION is redrawn
-(the next seed of the same id): the control needs meshes to place observed points on. The shape
+(the next seed of the same id): the control needs meshes to place observed points on. Built
+shapes are cached on disk beside the cohort (`$SHAPEUQ_CACHE/atlas-draws/<atlas digest>/`). The shape
 keeps what simulation-based calibration needs in `params`: `latent` (z*), the prior's mean and its
 leading principal directions (`sbc_directions`, unit rows, largest variance first).
 """
@@ -100,9 +101,34 @@ class AtlasDraws:
         return [f"draw-{i}" for i in range(N_DRAWS)]
 
     def load(self, shape_id: str) -> AtlasShape:
+        """The shape, from memory, the on-disk cache (keyed by the atlas's digest) or built anew."""
         if shape_id not in self._shapes:
-            self._shapes[shape_id] = self._build(shape_id)
+            self._shapes[shape_id] = self._cached(shape_id)
         return self._shapes[shape_id]
+
+    def _cached(self, shape_id: str) -> AtlasShape:
+        from shapeuq.datasets.cohort import _atomic_savez, cache_dir
+        from shapeuq.methods.deepsdf.atlas import load_atlas
+
+        path = cache_dir() / "atlas-draws" / f"{self.version}-r{MESH_RESOLUTION}-seed{self.seed}" / f"{shape_id}.npz"
+        if path.is_file():
+            try:
+                with np.load(path) as data:
+                    arrays = {k: data[k] for k in data.files}
+                params = {"latent": arrays["latent"], "prior_mean": arrays["prior_mean"],
+                          "sbc_directions": arrays["sbc_directions"], "atlas": self.atlas_name,
+                          "redraws": int(arrays["redraws"])}
+                return AtlasShape(shape_id, load_atlas(self.atlas_name), arrays["latent"].astype(np.float32),
+                                  [arrays[f"v{s}"] for s in range(len(SURFACES))],
+                                  [arrays[f"f{s}"] for s in range(len(SURFACES))], params)
+            except (OSError, KeyError, ValueError):
+                path.unlink(missing_ok=True)  # a broken cache file is rebuilt
+        shape = self._build(shape_id)
+        _atomic_savez(path, latent=shape.params["latent"], prior_mean=shape.params["prior_mean"],
+                      sbc_directions=shape.params["sbc_directions"], redraws=np.int64(shape.params["redraws"]),
+                      **{f"v{s}": shape.vertices[s] for s in range(len(SURFACES))},
+                      **{f"f{s}": shape.faces[s] for s in range(len(SURFACES))})
+        return shape
 
     def _build(self, shape_id: str) -> AtlasShape:
         from shapeuq.methods.deepsdf.atlas import load_atlas

@@ -72,3 +72,19 @@ def test_pooled_coverage_is_calibrated(control_rows, method):
     assert single < 2.0 * floor  # one replicate's ECE is at its floor, not above it
     ranks = np.concatenate([[r["metrics"][f"sbc_rank_pc{j + 1}"] for j in range(SBC_DIRECTIONS)] for r in rows])
     assert sbc_uniformity(ranks)[1] > 0.01
+
+
+def test_atlas_draws_are_cached_and_reload_equal(tmp_path, monkeypatch):
+    from shapeuq.methods.deepsdf.draws import AtlasDraws
+
+    monkeypatch.setenv("SHAPEUQ_CACHE", str(tmp_path))
+    built = AtlasDraws("tiny").load("draw-2")
+    files = list(tmp_path.rglob("draw-2.npz"))
+    assert len(files) == 1
+    again = AtlasDraws("tiny").load("draw-2")  # a fresh dataset object: from the file
+    assert np.array_equal(built.params["latent"], again.params["latent"])
+    assert all(np.array_equal(x, y) for x, y in zip(built.faces, again.faces))
+    pts = built.vertices[0][:20]
+    assert np.array_equal(built.sdf(pts, 0), again.sdf(pts, 0))
+    files[0].write_bytes(b"broken")
+    assert np.array_equal(AtlasDraws("tiny").load("draw-2").params["latent"], built.params["latent"])
