@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from shapeuq.datasets.geometry import face_normals, triangle_areas
+
 
 def unique_edges(faces: np.ndarray) -> np.ndarray:
     """Undirected edges (E, 2) of a triangle mesh, each once."""
@@ -41,16 +43,10 @@ def boundary_loops(faces: np.ndarray) -> list[list[int]]:
     return loops
 
 
-def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Triangle areas (F,) in mm²."""
-    v = vertices[faces]
-    return 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
-
-
 def degenerate_faces(vertices: np.ndarray, faces: np.ndarray, min_area: float = 1e-10) -> np.ndarray:
     """Mask of faces with a repeated vertex index or (near-)zero area."""
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-    return repeated | (face_areas(vertices, faces) <= min_area)
+    return repeated | (triangle_areas(vertices, faces) <= min_area)
 
 
 def self_intersections(vertices: np.ndarray, faces: np.ndarray, eps: float = 1e-4) -> np.ndarray:
@@ -101,8 +97,7 @@ def flipped_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndar
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(ref_vertices.astype(np.float32)), o3d.core.Tensor(ref_faces.astype(np.uint32)))
     v = vertices[faces]
-    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    n = face_normals(vertices, faces)
     res = scene.compute_closest_points(o3d.core.Tensor(v.mean(axis=1).astype(np.float32)))
     tri = ref_faces[res["primitive_ids"].numpy().astype(np.int64)]
     uv = res["primitive_uvs"].numpy().astype(np.float64)
@@ -110,4 +105,4 @@ def flipped_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndar
     ref_n = (1 - uv.sum(axis=1, keepdims=True)) * vn[tri[:, 0]] + uv[:, :1] * vn[tri[:, 1]] + uv[:, 1:] * vn[tri[:, 2]]
     ref_n /= np.maximum(np.linalg.norm(ref_n, axis=1, keepdims=True), 1e-300)
     bad = np.einsum("ij,ij->i", n, ref_n) < np.cos(np.radians(max_angle_deg))
-    return bad & (face_areas(vertices, faces) >= min_area)
+    return bad & (triangle_areas(vertices, faces) >= min_area)

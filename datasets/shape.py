@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core.types import SURFACES, surface_index
+from shapeuq.datasets.geometry import barycentric, closest_point_on_triangles, sample_surface, triangle_areas
 
 # Rays per query that vote on inside/outside; an odd number > 1 guards against a ray that
 # grazes an edge or vertex flipping a sign.
@@ -68,7 +69,7 @@ class Shape:
                                                       nthreads=SDF_THREADS)
         tri = res["primitive_ids"].numpy().astype(np.int64)
         v, f = self.vertices[s], self.faces[s][tri]
-        return closest_point_on_triangle(pts, v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]), tri
+        return closest_point_on_triangles(pts, v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]), tri
 
     def sdf(self, points: np.ndarray, surface: int | str) -> np.ndarray:
         """Exact signed distance (mm, negative inside) of points (K, 3) to one surface."""
@@ -113,8 +114,7 @@ class Shape:
 
     def area(self, surface: int | str) -> float:
         """Surface area in mm²."""
-        v, f = self.mesh(surface)
-        return float(0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum())
+        return float(triangle_areas(*self.mesh(surface)).sum())
 
     def volume(self, surface: int | str) -> float:
         """Enclosed volume in mL (divergence theorem on the closed, outward-wound mesh)."""
@@ -124,13 +124,7 @@ class Shape:
     def sample_surface(self, n: int, surface: int | str,
                        rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """n points uniformly distributed by area on one surface, and their outward normals."""
-        v, f = self.mesh(surface)
-        a = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-        tri = rng.choice(len(f), size=int(n), p=a / a.sum())
-        r1, r2 = rng.random(int(n)), rng.random(int(n))
-        s1 = np.sqrt(r1)
-        w = np.stack([1 - s1, s1 * (1 - r2), s1 * r2], axis=1)
-        pts = np.einsum("ki,kij->kj", w, v[f[tri]])
+        pts, _ = sample_surface(*self.mesh(surface), n, rng, scheme="sqrt")
         return pts, self.normals(pts, surface)
 
     def __getstate__(self) -> dict:  # raycasting scenes do not pickle; rebuild them lazily
@@ -139,36 +133,8 @@ class Shape:
         return state
 
 
-def closest_point_on_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Row-wise closest point (K, 3) on triangle (a, b, c) to p, in float64 (Ericson's Voronoi regions)."""
-    ab, ac = b - a, c - a
-    ap, bp, cp = p - a, p - b, p - c
-    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
-    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
-    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = va + vb + vc
-        out = a + ab * (vb / den)[:, None] + ac * (vc / den)[:, None]
-        regions = [
-            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]),
-            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * (d2 / (d2 - d6))[:, None]),
-            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * (d1 / (d1 - d3))[:, None]),
-            ((d6 >= 0) & (d5 <= d6), c),
-            ((d3 >= 0) & (d4 <= d3), b),
-            ((d1 <= 0) & (d2 <= 0), a),
-        ]
-        for mask, q in regions:  # later regions take precedence, vertices last
-            out = np.where(mask[:, None], q, out)
-    return out
+def nearest_distance(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Distance (mm) from each point (K, 3) to the nearest of the target points (M, 3) (k-d tree)."""
+    from scipy.spatial import cKDTree
 
-
-def barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Row-wise barycentric coordinates (K, 3) of points p in the plane of triangle (a, b, c)."""
-    v0, v1, v2 = b - a, c - a, p - a
-    d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((v0, v0), (v0, v1), (v1, v1)))
-    d20, d21 = np.einsum("ij,ij->i", v2, v0), np.einsum("ij,ij->i", v2, v1)
-    den = np.maximum(d00 * d11 - d01 * d01, 1e-300)
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    return np.stack([1 - v - w, v, w], axis=1)
+    return cKDTree(np.asarray(targets, dtype=np.float64)).query(np.asarray(points, dtype=np.float64))[0]

@@ -16,6 +16,8 @@ import numpy as np
 
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.types import SURFACES, ObservationError
+from shapeuq.datasets import geometry as geo
+from shapeuq.datasets.geometry import closest_point_on_triangles, face_normals, triangle_areas  # noqa: F401
 
 DEFAULT_N_POINTS = 30_000
 
@@ -40,70 +42,21 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, what: str) -> tuple[np.n
     return v, f
 
 
-def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area of each triangle (mm^2)."""
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-
-
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.random.Generator,
                    *, return_faces: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """n points (n, 3) uniformly distributed by area on a triangle mesh (and their face indices).
 
-    A triangle is drawn with probability proportional to its area, then a point uniformly inside
-    it by the folded barycentric trick (u + v <= 1).
+    `datasets.geometry.sample_surface` with the folded barycentric trick (u + v <= 1), after
+    checking the mesh; an empty or zero-area mesh raises EmptyMeshError.
     """
     v, f = check_mesh(vertices, faces, "mesh to sample")
     if n < 1:
         raise ValueError(f"n (number of surface samples) must be >= 1, got {n}")
-    areas = triangle_areas(v, f)
-    total = areas.sum()
-    if not total > 0:
-        raise EmptyMeshError("mesh to sample has zero area (all triangles degenerate)")
-    tri = rng.choice(len(f), size=n, p=areas / total)
-    u, w = rng.random(n), rng.random(n)
-    fold = u + w > 1
-    u[fold], w[fold] = 1 - u[fold], 1 - w[fold]
-    a, b, c = (v[f[tri, i]] for i in range(3))
-    points = a + u[:, None] * (b - a) + w[:, None] * (c - a)
+    try:
+        points, tri = geo.sample_surface(v, f, n, rng, scheme="fold")
+    except ValueError as exc:
+        raise EmptyMeshError(str(exc)) from None
     return (points, tri) if return_faces else points
-
-
-def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Unit normal of each triangle (right-hand rule on the face's vertex order)."""
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    n = np.cross(b - a, c - a)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-
-
-def closest_point_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Closest point (K, 3) of triangle (a[k], b[k], c[k]) to p[k], in float64 (Ericson 2005, 5.1.5).
-
-    Voronoi regions are tested in Ericson's order (vertex A, B, edge AB, vertex C, edges AC, BC,
-    interior); later assignments below have higher priority, so they run in reverse order.
-    """
-    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
-
-    def dot(x, y):
-        return np.einsum("ij,ij->i", x, y)
-
-    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = va + vb + vc
-        out = a + ab * (vb / denom)[:, None] + ac * (vc / denom)[:, None]
-        regions = [
-            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
-             lambda: b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]),
-            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda: a + ac * (d2 / (d2 - d6))[:, None]),
-            ((d6 >= 0) & (d5 <= d6), lambda: c),
-            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda: a + ab * (d1 / (d1 - d3))[:, None]),
-            ((d3 >= 0) & (d4 <= d3), lambda: b),
-            ((d1 <= 0) & (d2 <= 0), lambda: a),
-        ]
-        for mask, candidate in regions:
-            out = np.where(mask[:, None], candidate(), out)
-    return out
 
 
 class MeshDistance:
