@@ -2,7 +2,8 @@
 
 An experiment is a name, a description and the metric functions it runs. `metrics=()` means
 every built-in metric function (those of `shapeuq.*` modules; resolved when a suite is planned),
-so that a plugin's metrics join only the experiments that name them. The experiments issue registers the paper's experiments here.
+so that a plugin's metrics join only the experiments that name them. The paper's experiments
+(Figures 1-5, Table I) and the controls beyond it are registered here, each with the metrics it needs.
 """
 
 from __future__ import annotations
