@@ -122,6 +122,17 @@ def _sample(shape: Shape, rng: np.random.Generator, counts: dict[int, int]) -> t
     return np.concatenate(pts), np.concatenate(nrm), np.concatenate(lab)
 
 
+def _sample_by_area(shape: Shape, rng: np.random.Generator, n: int,
+                    surfaces: list) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """n area-uniform points split over the named surfaces in proportion to their area:
+    (surface indices, points, true normals, labels)."""
+    idx = sorted({surface_index(s) for s in surfaces})
+    if not idx:
+        raise ValueError(f"surfaces must name at least one of {', '.join(SURFACES)}")
+    counts = allocate(int(n), np.array([shape.area(s) for s in idx]))
+    return (idx, *_sample(shape, rng, dict(zip(idx, counts.tolist()))))
+
+
 @scenario("surface_points")
 @constraints(n={"min": 1}, surfaces={"choices": (*range(len(SURFACES)), *SURFACES)}, **_NOISE)
 def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surfaces: list = [0, 1, 2, 3],  # noqa: B006
@@ -129,11 +140,7 @@ def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surface
     """n area-uniform points on the chosen surfaces, split over them in proportion to their area."""
     if n < 1:
         raise ValueError(f"surface_points needs n >= 1, got {n}")
-    idx = sorted({surface_index(s) for s in surfaces})
-    if not idx:
-        raise ValueError(f"surfaces must name at least one of {', '.join(SURFACES)}")
-    counts = allocate(int(n), np.array([shape.area(s) for s in idx]))
-    pts, nrm, lab = _sample(shape, rng, dict(zip(idx, counts.tolist())))
+    idx, pts, nrm, lab = _sample_by_area(shape, rng, n, surfaces)
     params = dict(n=int(n), surfaces=idx, sigma=sigma, normals=normals, normal_noise_deg=normal_noise_deg)
     return make_observation(shape, rng, pts, lab, nrm, sigma, normals, normal_noise_deg, "surface_points", params)
 
@@ -194,11 +201,7 @@ def implicit_points(shape: Shape, rng: np.random.Generator, n: int = 100, surfac
         raise ValueError(f"implicit_points needs n >= 1, got {n}")
     if sigma < 0:
         raise ValueError(f"sigma must be non-negative, got {sigma}")
-    idx = sorted({surface_index(s) for s in surfaces})
-    if not idx:
-        raise ValueError(f"surfaces must name at least one of {', '.join(SURFACES)}")
-    counts = allocate(int(n), np.array([shape.area(s) for s in idx]))
-    pts, _, lab = _sample(shape, rng, dict(zip(idx, counts.tolist())))
+    idx, pts, _, lab = _sample_by_area(shape, rng, n, surfaces)
     sdf = np.empty(len(pts))
     for s in idx:
         on = lab == s

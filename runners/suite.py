@@ -327,6 +327,21 @@ def _metric_options(names: tuple[str, ...], given: dict, check: _Checker, where:
     return out
 
 
+def _entries(table: dict, kind: str, reg: core.Registry, check: _Checker,
+             where: str) -> list[tuple[dict, str, str]]:
+    """The `[[...methods]]` or `[[...scenarios]]` entries of an experiment table as (entry, key path,
+    registered name), each checked for unknown keys and its name key."""
+    key = kind[:-1]
+    out = []
+    for i, entry in enumerate(table.get(kind, [])):
+        ewhere = f"{where}.{kind}[{i}]"
+        check.keys(entry, ENTRY_KEYS[kind], ewhere)
+        if key not in entry:
+            raise check.fail(ewhere, f"needs a {key!r} key")
+        out.append((entry, ewhere, check.name(entry[key], reg, f"{ewhere}.{key}")))
+    return out
+
+
 def _variants(entry: dict, kind: str, check: _Checker, where: str) -> list[tuple[str, dict]]:
     """Expand an entry's `sweep` into (label, params) variants (cartesian product over sweep keys)."""
     base = entry.get("params", {})
@@ -416,12 +431,7 @@ def load_suite(name_or_path: str) -> Suite:
         shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
 
         methods: list[tuple[str, str, Any, float]] = []
-        for i, entry in enumerate(table.get("methods", [])):
-            ewhere = f"{where}.methods[{i}]"
-            check.keys(entry, ENTRY_KEYS["methods"], ewhere)
-            if "method" not in entry:
-                raise check.fail(ewhere, "needs a 'method' key")
-            mname = check.name(entry["method"], core.METHODS, f"{ewhere}.method")
+        for entry, ewhere, mname in _entries(table, "methods", core.METHODS, check, where):
             cls = core.METHODS.get(mname)
             m_timeout = check.positive(entry.get("timeout_s", timeout_s), f"{ewhere}.timeout_s")
             for label, values in _variants(entry, "methods", check, ewhere):
@@ -431,12 +441,7 @@ def load_suite(name_or_path: str) -> Suite:
                     raise SuiteError(str(exc)) from None
                 methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params))), m_timeout))
         scenarios: list[tuple[str, str, dict]] = []
-        for i, entry in enumerate(table.get("scenarios", [])):
-            ewhere = f"{where}.scenarios[{i}]"
-            check.keys(entry, ENTRY_KEYS["scenarios"], ewhere)
-            if "scenario" not in entry:
-                raise check.fail(ewhere, "needs a 'scenario' key")
-            sname = check.name(entry["scenario"], core.SCENARIOS, f"{ewhere}.scenario")
+        for entry, ewhere, sname in _entries(table, "scenarios", core.SCENARIOS, check, where):
             fn = core.SCENARIOS.get(sname)
             for label, values in _variants(entry, "scenarios", check, ewhere):
                 scenarios.append((sname, label, _scenario_params(fn, values, check, f"{ewhere}.params")))
