@@ -387,6 +387,90 @@ def _shape_ids(dataset: Any, shapes: Any, name: str, check: _Checker, where: str
     return list(shapes)
 
 
+MethodVariant = tuple[str, str, Any, float]  # method name, label, params (canonical JSON values), timeout_s
+ScenarioVariant = tuple[str, str, dict]  # scenario name, label, params with defaults filled in
+
+
+def _method_and_scenario_variants(exp_name: str, table: dict, timeout_s: float, check: _Checker, where: str,
+                                  path: Path) -> tuple[list[MethodVariant], list[ScenarioVariant]]:
+    """An experiment table's method variants (name, label, params, timeout) and scenario variants
+    (name, label, params), every value validated; each list is non-empty with distinct labels."""
+    methods: list[MethodVariant] = []
+    for entry, ewhere, mname in _entries(table, "methods", core.METHODS, check, where):
+        cls = core.METHODS.get(mname)
+        m_timeout = check.positive(entry.get("timeout_s", timeout_s), f"{ewhere}.timeout_s")
+        for label, values in _variants(entry, "methods", check, ewhere):
+            try:
+                params = cls.make_params(values, where=f"{path}: {ewhere}.params")
+            except (ValueError, TypeError) as exc:
+                raise SuiteError(str(exc)) from None
+            methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params))), m_timeout))
+    scenarios: list[ScenarioVariant] = []
+    for entry, ewhere, sname in _entries(table, "scenarios", core.SCENARIOS, check, where):
+        fn = core.SCENARIOS.get(sname)
+        for label, values in _variants(entry, "scenarios", check, ewhere):
+            scenarios.append((sname, label, _scenario_params(fn, values, check, f"{ewhere}.params")))
+    for kind, items in (("method", methods), ("scenario", scenarios)):
+        if not items:
+            raise check.fail(where, f"lists no {kind}s; add [[experiments.{exp_name}.{kind}s]] entries")
+        labels = [item[1] for item in items]
+        dup = sorted({lab for lab in labels if labels.count(lab) > 1})
+        if dup:
+            raise check.fail(where, f"{kind} label(s) {', '.join(dup)} used twice; give each entry a distinct 'label'")
+    return methods, scenarios
+
+
+def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker, *, path: Path, suite: str,
+                      seed: int, atlas: str, atlas_sha256: str) -> list[Cell]:
+    """Validate one `[experiments.<name>]` table and expand it into its cells (methods x scenarios
+    x shapes x repetitions, in that order)."""
+    cells: list[Cell] = []
+    where = f"[experiments.{exp_name}]"
+    check.keys(table, EXPERIMENT_KEYS, where)
+    check.name(exp_name, core.EXPERIMENTS, where)
+    experiment = core.EXPERIMENTS.get(exp_name)
+    try:
+        metric_names = experiment.metric_names()
+    except (KeyError, ValueError) as exc:
+        raise check.fail(where, str(exc)) from None
+    options = _metric_options(metric_names, experiment.metric_options, check, where)
+    merged = {**defaults, **{k: v for k, v in table.items() if k in DEFAULT_KEYS}}
+    for key in ("dataset", "shapes"):
+        if key not in merged:
+            raise check.fail(where, f"no {key!r}: set it here or in [defaults]")
+    timeout_s = check.positive(merged.get("timeout_s", 600), f"{where}.timeout_s")
+    reps = check.integer(merged.get("repetitions", 1), f"{where}.repetitions", 1)
+    ds_name = check.name(merged["dataset"], core.DATASETS, f"{where}.dataset")
+    dataset = core.DATASETS.get(ds_name)
+    ds_version = str(getattr(dataset, "version", "unversioned"))
+    shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
+
+    methods, scenarios = _method_and_scenario_variants(exp_name, table, timeout_s, check, where, path)
+
+    base_modules = [discovery.origin("experiments", exp_name), discovery.origin("datasets", ds_name)]
+    base_modules += [discovery.origin("metrics", m) for m in metric_names]
+    for mname, mlabel, mparams, m_timeout in methods:
+        cls = core.METHODS.get(mname)
+        unavailable = discovery.method_unavailable(mname)
+        inputs = cls.input_digests(mparams, str(atlas_path(atlas))) if atlas_sha256 != "missing" else {}
+        for sname, slabel, sparams in scenarios:
+            modules = tuple(dict.fromkeys(
+                base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]))
+            for shape in shapes:
+                for rep in range(reps):
+                    cells.append(Cell(
+                        suite=suite, experiment=exp_name, method=mname, method_label=mlabel,
+                        params=mparams, method_version=str(cls.version), dataset=ds_name,
+                        shape=shape, scenario=sname, scenario_label=slabel,
+                        scenario_params=sparams, repetition=rep, seed=seed, atlas=atlas,
+                        timeout_s=m_timeout, metrics=tuple(metric_names),
+                        metric_options=options, modules=modules, reference=bool(cls.reference),
+                        unavailable=unavailable, atlas_sha256=atlas_sha256,
+                        dataset_version=ds_version, inputs=inputs,
+                    ).with_key())
+    return cells
+
+
 def load_suite(name_or_path: str) -> Suite:
     """Read, validate and expand a suite into its cells. Call `discover()` first."""
     path = suite_path(name_or_path)
@@ -410,70 +494,8 @@ def load_suite(name_or_path: str) -> Suite:
 
     cells: list[Cell] = []
     for exp_name, table in experiments.items():
-        where = f"[experiments.{exp_name}]"
-        check.keys(table, EXPERIMENT_KEYS, where)
-        check.name(exp_name, core.EXPERIMENTS, where)
-        experiment = core.EXPERIMENTS.get(exp_name)
-        try:
-            metric_names = experiment.metric_names()
-        except (KeyError, ValueError) as exc:
-            raise check.fail(where, str(exc)) from None
-        options = _metric_options(metric_names, experiment.metric_options, check, where)
-        merged = {**defaults, **{k: v for k, v in table.items() if k in DEFAULT_KEYS}}
-        for key in ("dataset", "shapes"):
-            if key not in merged:
-                raise check.fail(where, f"no {key!r}: set it here or in [defaults]")
-        timeout_s = check.positive(merged.get("timeout_s", 600), f"{where}.timeout_s")
-        reps = check.integer(merged.get("repetitions", 1), f"{where}.repetitions", 1)
-        ds_name = check.name(merged["dataset"], core.DATASETS, f"{where}.dataset")
-        dataset = core.DATASETS.get(ds_name)
-        ds_version = str(getattr(dataset, "version", "unversioned"))
-        shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
-
-        methods: list[tuple[str, str, Any, float]] = []
-        for entry, ewhere, mname in _entries(table, "methods", core.METHODS, check, where):
-            cls = core.METHODS.get(mname)
-            m_timeout = check.positive(entry.get("timeout_s", timeout_s), f"{ewhere}.timeout_s")
-            for label, values in _variants(entry, "methods", check, ewhere):
-                try:
-                    params = cls.make_params(values, where=f"{path}: {ewhere}.params")
-                except (ValueError, TypeError) as exc:
-                    raise SuiteError(str(exc)) from None
-                methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params))), m_timeout))
-        scenarios: list[tuple[str, str, dict]] = []
-        for entry, ewhere, sname in _entries(table, "scenarios", core.SCENARIOS, check, where):
-            fn = core.SCENARIOS.get(sname)
-            for label, values in _variants(entry, "scenarios", check, ewhere):
-                scenarios.append((sname, label, _scenario_params(fn, values, check, f"{ewhere}.params")))
-        for kind, items in (("method", methods), ("scenario", scenarios)):
-            if not items:
-                raise check.fail(where, f"lists no {kind}s; add [[experiments.{exp_name}.{kind}s]] entries")
-            labels = [item[1] for item in items]
-            dup = sorted({lab for lab in labels if labels.count(lab) > 1})
-            if dup:
-                raise check.fail(where, f"{kind} label(s) {', '.join(dup)} used twice; give each entry a distinct 'label'")
-
-        base_modules = [discovery.origin("experiments", exp_name), discovery.origin("datasets", ds_name)]
-        base_modules += [discovery.origin("metrics", m) for m in metric_names]
-        for mname, mlabel, mparams, m_timeout in methods:
-            cls = core.METHODS.get(mname)
-            unavailable = discovery.method_unavailable(mname)
-            inputs = cls.input_digests(mparams, str(atlas_path(atlas))) if atlas_sha256 != "missing" else {}
-            for sname, slabel, sparams in scenarios:
-                modules = tuple(dict.fromkeys(
-                    base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]))
-                for shape in shapes:
-                    for rep in range(reps):
-                        cells.append(Cell(
-                            suite=name, experiment=exp_name, method=mname, method_label=mlabel,
-                            params=mparams, method_version=str(cls.version), dataset=ds_name,
-                            shape=shape, scenario=sname, scenario_label=slabel,
-                            scenario_params=sparams, repetition=rep, seed=seed, atlas=atlas,
-                            timeout_s=m_timeout, metrics=tuple(metric_names),
-                            metric_options=options, modules=modules, reference=bool(cls.reference),
-                            unavailable=unavailable, atlas_sha256=atlas_sha256,
-                            dataset_version=ds_version, inputs=inputs,
-                        ).with_key())
+        cells += _experiment_cells(exp_name, table, defaults, check, path=path, suite=name, seed=seed,
+                                   atlas=atlas, atlas_sha256=atlas_sha256)
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):
         raise SuiteError(f"{path}: two entries define the same cell; remove the duplicate method or scenario entry")
