@@ -22,7 +22,8 @@ import numpy as np
 
 from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Method, Observation
-from shapeuq.methods.deepsdf.posterior import (LIKELIHOODS, PRIORS, JointNoisePosterior, TorchPosterior, prior_factor,
+from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
+from shapeuq.methods.deepsdf.posterior import (JointNoisePosterior, TorchPosterior, check_model, prior_factor,
                                                zeta2_from_unconstrained, zeta2_to_unconstrained)
 
 WEIGHTS = ("equal", "evidence")
@@ -118,12 +119,11 @@ class LaplaceParams:
 
         if self.n_maps < 1 or self.samples < 1 or self.map_steps < 1 or self.n_predictive < 1:
             raise ValueError("n_maps, samples, map_steps and n_predictive must be >= 1")
-        if self.init not in ("data", "prior"):
-            raise ValueError(f"init must be 'data' or 'prior', got {self.init!r}")
+        if self.init not in CODE_DRAWS:
+            raise ValueError(f"init must be one of {CODE_DRAWS}, got {self.init!r}")
         if self.weights not in WEIGHTS:
             raise ValueError(f"weights must be one of {WEIGHTS}, got {self.weights!r}")
-        if self.prior not in PRIORS or self.likelihood not in LIKELIHOODS:
-            raise ValueError(f"prior must be one of {PRIORS} and likelihood one of {LIKELIHOODS}")
+        check_model(self.prior, self.likelihood)
         if not self.zeta2 > 0:
             raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
         if self.infer_noise:

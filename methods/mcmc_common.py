@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core.types import Context, Method, Observation
-from shapeuq.methods.deepsdf.posterior import (LIKELIHOODS, PREDICTIVES, PRIORS, JointNoisePosterior, TorchPosterior,
+from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
+from shapeuq.methods.deepsdf.posterior import (PREDICTIVES, JointNoisePosterior, TorchPosterior, check_model,
                                                zeta2_from_unconstrained, zeta2_to_unconstrained)
 
-INITS = ("prior", "data", "map")
+INITS = (*CODE_DRAWS, "map")  # chain starts: draws of either prior, or MAPs started at data draws
 
 
 @dataclass(frozen=True)
@@ -56,10 +57,7 @@ class MCMCParams:
             raise ValueError("chains and samples must be >= 1 and warmup >= 0")
         if self.init not in INITS:
             raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
-        if self.prior not in PRIORS:
-            raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
-        if self.likelihood not in LIKELIHOODS:
-            raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {self.likelihood!r}")
+        check_model(self.prior, self.likelihood)
         if not self.zeta2 > 0:
             raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
         if self.infer_noise:

@@ -35,6 +35,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.methods.mcmc_numpyro",
     "shapeuq.methods.baselines.spsr",
     "shapeuq.methods.baselines.bssd",
+    "shapeuq.methods.baselines.geospsr",
     "shapeuq.methods.deepsdf.draws",
     "shapeuq.runners.experiments",
 )

@@ -6,7 +6,3 @@ on a regular grid, plus their distance-unit variants `spsr-dist` and `bssd-dist`
 shared grid machinery, `GridReconstruction` and the meshing rule; `reference` the deterministic
 screened-Poisson reconstruction the baselines' mean geometry is compared with.
 """
-
-# geospsr registers on import of the package, so that the runners' built-in modules (which name
-# spsr and bssd) find it too
-from . import geospsr  # noqa: F401,E402

@@ -16,9 +16,11 @@ import torch
 
 from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Method, Observation, ObservationError
+from shapeuq.methods.deepsdf.posterior import check_model
 from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
 
-INITS = ("data", "prior")
+# where starting codes are drawn: the data prior or the posterior's own prior
+CODE_DRAWS = ("data", "prior")
 
 
 def fit_map(posterior, inits: torch.Tensor, steps: int, lr: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -44,8 +46,8 @@ def fit_map(posterior, inits: torch.Tensor, steps: int, lr: float) -> tuple[torc
 def initial_codes(atlas, n: int, rng: np.random.Generator, kind: str = "data", prior: str = "paper",
                   sigma: float | None = None) -> np.ndarray:
     """n starting codes (n, D) float32: draws from the data prior ("data") or from the posterior's prior."""
-    if kind not in INITS:
-        raise ValueError(f"unknown MAP initialisation {kind!r}; choose one of {INITS}")
+    if kind not in CODE_DRAWS:
+        raise ValueError(f"unknown MAP initialisation {kind!r}; choose one of {CODE_DRAWS}")
     mean, cov = atlas.prior("data") if kind == "data" else atlas.prior(prior, sigma)
     return rng.multivariate_normal(mean, cov, size=n, method="cholesky").astype(np.float32)
 
@@ -81,12 +83,9 @@ class DeepSDFMAP(Method):
                 raise ValueError("lr and zeta2 must be positive")
             if self.sigma is not None and not self.sigma > 0:
                 raise ValueError("sigma must be positive (or omitted for the training sigma)")
-            if self.prior not in ("paper", "data"):
-                raise ValueError(f"prior must be 'paper' or 'data', got {self.prior!r}")
-            if self.likelihood not in ("mean", "sum"):
-                raise ValueError(f"likelihood must be 'mean' or 'sum', got {self.likelihood!r}")
-            if self.init not in INITS:
-                raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
+            check_model(self.prior, self.likelihood)
+            if self.init not in CODE_DRAWS:
+                raise ValueError(f"init must be one of {CODE_DRAWS}, got {self.init!r}")
             if self.mesh_resolution < 8:
                 raise ValueError("mesh_resolution must be at least 8")
 

@@ -36,7 +36,8 @@ PREDICTIVES = ("latent", "observation", "misfit")
 ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2
 
 
-def _check(prior: str, likelihood: str) -> None:
+def check_model(prior: str, likelihood: str) -> None:
+    """The one check of the posterior's choices (every DeepSDF method's params call it)."""
     if likelihood not in LIKELIHOODS:
         raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
     if prior not in PRIORS:
@@ -89,7 +90,7 @@ class TorchPosterior:
                  sigma: float | None = None, likelihood: str = "mean"):
         import torch
 
-        _check(prior, likelihood)
+        check_model(prior, likelihood)
         if len(observation) == 0:
             raise ValueError("the observation has no points; a posterior needs at least one")
         self.atlas = atlas
@@ -183,7 +184,7 @@ def jax_potential_of_data(atlas: Any, observation: Observation, zeta2: Any = 1.0
     import jax
     import jax.numpy as jnp
 
-    _check(prior, likelihood)
+    check_model(prior, likelihood)
     if len(observation) == 0:
         raise ValueError("the observation has no points; a posterior needs at least one")
     data = (jnp.asarray(observation.points, dtype=jnp.float32), jnp.asarray(observation.surface, dtype=jnp.int32),
