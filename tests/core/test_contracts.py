@@ -180,14 +180,18 @@ def metric_observation(shape) -> Observation:
 
 
 @pytest.fixture(scope="module")
-def tiny_reconstruction(metric_observation, shape):
-    cls = core.METHODS.get("oracle")
-    rec = cls(cls.make_params({"n_samples": 20})).fit(metric_observation, Context(seed=SEED, truth=shape))
-    return _sampler_like(rec)
+def tiny_reconstructions(metric_observation, shape):
+    """A reference row with a sampler's artifacts and diagnostics, then a grid baseline (an implicit
+    field, which `calibration_distance` needs): a metric must apply to at least one of them."""
+    oracle = core.METHODS.get("oracle")
+    bssd = core.METHODS.get("bssd")
+    return [_sampler_like(oracle(oracle.make_params({"n_samples": 20})).fit(metric_observation,
+                                                                           Context(seed=SEED, truth=shape))),
+            bssd(bssd.make_params({"grid": 24})).fit(metric_observation, Context(seed=SEED))]
 
 
 @pytest.mark.parametrize("name", core.METRIC_FUNCTIONS.names())
-def test_metric_columns_cover_returned(name, shape, metric_observation, tiny_reconstruction):
+def test_metric_columns_cover_returned(name, shape, metric_observation, tiny_reconstructions):
     fn = core.METRIC_FUNCTIONS.get(name)
     declared = {spec.name for spec in getattr(fn, "columns", ())}
     assert declared, f"metric function {name!r} declares no columns"
@@ -197,11 +201,16 @@ def test_metric_columns_cover_returned(name, shape, metric_observation, tiny_rec
     opts = {k: v for k, v in TINY_METRIC_OPTIONS.items() if k in sig.parameters}
     if takes_any:  # options forwarded to another metric (e.g. calibration_distance)
         opts = {k: TINY_METRIC_OPTIONS[k] for k in ("resolution", "max_points")}
-    try:
-        values = fn(shape, metric_observation, tiny_reconstruction, **opts)
-    except ObservationError as exc:
-        assert str(exc).strip(), f"{name}: ObservationError with an empty message"
-        pytest.skip(f"{name} does not apply to the reference reconstruction: {exc}")
+    values, refusals = None, []
+    for rec in tiny_reconstructions:
+        try:
+            values = fn(shape, metric_observation, rec, **opts)
+            break
+        except ObservationError as exc:
+            assert str(exc).strip(), f"{name}: ObservationError with an empty message"
+            refusals.append(str(exc))
+    if values is None:
+        pytest.skip(f"{name} applies to none of the tiny reconstructions: {'; '.join(refusals)}")
     assert isinstance(values, dict) and values, f"{name}: must return a non-empty dict"
     # per-point arrays go to the cell's artifacts (runners/cell.py); every scalar is a declared column
     scalars = {k: v for k, v in values.items() if not (isinstance(v, np.ndarray) and v.ndim > 0)}
