@@ -44,6 +44,16 @@ def test_observation_seed_shared_across_methods_method_seed_not(discovered, tmp_
     assert other_rep.observation_rng().integers(1 << 62) != mean.observation_rng().integers(1 << 62)
 
 
+def refused(path, *parts: str) -> None:
+    """load_suite(path) raises a SuiteError whose message names the file and contains every part."""
+    with pytest.raises(SuiteError) as err:
+        load_suite(str(path))
+    msg = str(err.value)
+    assert str(path) in msg, msg
+    for part in parts:
+        assert part in msg, msg
+
+
 @pytest.mark.parametrize("old,new,message", [
     ("seed = 3", "seed = 3\nbogus = 1", "top level: unknown key(s) bogus; allowed: name, description"),
     ("seed = 3", "seed = -1", "seed: must be an integer >= 0"),
@@ -53,9 +63,7 @@ def test_observation_seed_shared_across_methods_method_seed_not(discovered, tmp_
 def test_top_level_errors(discovered, tmp_path, old, new, message):
     path = toy_suite(tmp_path, ['method = "toy-mean"'])
     path.write_text(path.read_text().replace(old, new, 1))
-    with pytest.raises(SuiteError) as err:
-        load_suite(str(path))
-    assert message in str(err.value) and str(path) in str(err.value)
+    refused(path, message)
 
 
 @pytest.mark.parametrize("entry,message", [
@@ -67,11 +75,7 @@ def test_top_level_errors(discovered, tmp_path, old, new, message):
     ('label = "x"', "needs a 'method' key"),
 ])
 def test_method_entry_errors(discovered, tmp_path, entry, message):
-    path = toy_suite(tmp_path, [entry])
-    with pytest.raises(SuiteError) as err:
-        load_suite(str(path))
-    assert message in str(err.value)
-    assert str(path) in str(err.value) and "[experiments.toy].methods[0]" in str(err.value)
+    refused(toy_suite(tmp_path, [entry]), message, "[experiments.toy].methods[0]")
 
 
 def test_per_method_timeout_overrides_the_experiment(discovered, tmp_path):
@@ -216,10 +220,7 @@ def test_shipped_dataset_has_a_version_in_the_key(discovered):
 
 def test_unknown_atlas_is_refused_at_load(discovered, tmp_path):
     path = toy_suite(tmp_path, ['method = "toy-mean"'], extra='atlas = "defualt"')
-    with pytest.raises(SuiteError) as err:
-        load_suite(str(path))
-    msg = str(err.value)
-    assert str(path) in msg and "atlas: unknown atlas 'defualt'" in msg and "allowed: tiny, default, paper" in msg
+    refused(path, "atlas: unknown atlas 'defualt'", "allowed: tiny, default, paper")
 
 
 @pytest.mark.parametrize("scenario,params,message", [
@@ -233,9 +234,7 @@ def test_unknown_atlas_is_refused_at_load(discovered, tmp_path):
 def test_scenario_values_are_refused_at_load(discovered, tmp_path, scenario, params, message):
     path = toy_suite(tmp_path, ['method = "toy-mean"'])
     path.write_text(path.read_text().replace('scenario = "toy-points"', f'scenario = "{scenario}"\nparams = {{ {params} }}'))
-    with pytest.raises(SuiteError) as err:
-        load_suite(str(path))
-    assert message in str(err.value) and str(path) in str(err.value) and "scenarios[0]" in str(err.value)
+    refused(path, message, "scenarios[0]")
 
 
 def test_scenario_sweep_values_are_checked_and_valid_ones_pass(discovered, tmp_path):
