@@ -89,7 +89,11 @@ class Atlas:
     """A trained DeepSDF atlas of the four surfaces, with a millimetre API (see module doc)."""
 
     n_surfaces = len(SURFACES)
-    engine = "auto"  # the default engine of `sdf_mm_numpy` (meshing and predictives): see there
+    engine = "auto"  # the default engine of `sdf_mm_numpy` (predictives): see there
+    #: the engine of the mesh grid. Engines differ in float32 rounding, which moves mesh nodes by ~1e-6 mm;
+    #: a predictive whose noise draws are seeded by the exact query points (the observation predictive)
+    #: then draws other noise at those nodes. "torch" reproduces meshes of runs before the JAX path.
+    mesh_engine = "auto"
 
     def __init__(self, net: SDFNet, training_latents: np.ndarray, meta: dict[str, Any], name: str = ""):
         self.net = net.eval()
@@ -230,12 +234,12 @@ class Atlas:
             raise ValueError(f"mesh resolution must be at least 2, got {resolution}")
         if np.any(bounds[1] <= bounds[0]):
             raise ValueError(f"mesh bounds must have min < max on every axis, got {bounds.tolist()}")
-        key = hashlib.sha1(z.tobytes() + bounds.tobytes() + str(n).encode()).hexdigest()
+        key = hashlib.sha1(z.tobytes() + bounds.tobytes() + f"{n} {self.mesh_engine}".encode()).hexdigest()
         if self._grid_cache is not None and self._grid_cache[0] == key:
             return self._grid_cache[1], bounds
         axes = [np.linspace(bounds[0, i], bounds[1, i], n) for i in range(3)]
         pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        vol = self.sdf_mm_numpy(pts, z).reshape(n, n, n, self.n_surfaces)
+        vol = self.sdf_mm_numpy(pts, z, engine=self.mesh_engine).reshape(n, n, n, self.n_surfaces)
         self._grid_cache = (key, vol)
         return vol, bounds
 

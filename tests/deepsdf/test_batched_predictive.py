@@ -56,3 +56,17 @@ def test_batch_size_is_a_bounded_power_of_two():
     assert jax_chunk(10**6, 1, rows=8192) == 8192
     assert jax_chunk(5, 1, rows=8192) == 8  # small queries are not padded to a full batch
     assert jax_chunk(10**6, 10**5, rows=8192) == 1
+
+
+def test_mesh_engines_give_the_same_mesh_to_float32_rounding(toy_atlas):
+    z = toy_atlas.training_latents[0]
+    meshes = {}
+    for engine in ("torch", "jax"):
+        toy_atlas.mesh_engine = engine
+        try:
+            meshes[engine] = toy_atlas.mesh(z, 0, resolution=32)
+        finally:
+            toy_atlas.mesh_engine = "auto"
+    (vt, ft), (vj, fj) = meshes["torch"], meshes["jax"]
+    np.testing.assert_array_equal(ft, fj)
+    np.testing.assert_allclose(vj, vt, rtol=0, atol=1e-4 * toy_atlas.scale)
