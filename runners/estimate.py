@@ -161,6 +161,15 @@ def estimate(cells: list[Any], rows: list[dict[str, Any]]) -> Estimate:
     return Estimate(out, len(usable), with_breakdown)
 
 
+def duration(seconds: float) -> str:
+    """Seconds as minutes, hours or days, whichever reads best."""
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 3600:.0f} h ({seconds / 86400:.1f} days)"
+
+
 def report(est: Estimate, suite: str, worker_counts: list[int], startup_s: float) -> list[str]:
     """The estimate as text lines."""
     lines = [f"suite {suite}: {len(est.cells)} cells, estimated from {est.measured_rows} measured ok rows "
@@ -170,12 +179,12 @@ def report(est: Estimate, suite: str, worker_counts: list[int], startup_s: float
     if total > 0:
         lines.append("cell time by phase: " + ", ".join(
             f"{k} {v / 3600:.1f} h ({100 * v / total:.0f} %)" for k, v in sorted(phases.items(), key=lambda kv: -kv[1])))
-    lines.append(f"total cell time: {total / 3600:.1f} core-hours")
+    lines.append(f"total cell time: {total / 3600:.2f} core-hours")
     for exp, (n, secs) in sorted(est.per_experiment().items()):
-        lines.append(f"  {exp:<14} {n:>6} cells  {secs / 3600:8.1f} core-hours")
+        lines.append(f"  {exp:<14} {n:>6} cells  {secs / 3600:8.2f} core-hours")
     for w in worker_counts:
         wall = makespan([c.seconds for c in est.cells], w, startup_s)
-        lines.append(f"wall time on {w} worker{'s' if w > 1 else ''}: {wall / 3600:.1f} h ({wall / 86400:.2f} days)")
+        lines.append(f"wall time on {w} worker{'s' if w > 1 else ''}: {duration(wall)}")
     longest = max(est.cells, key=lambda c: c.seconds, default=None)
     if longest is not None:
         lines.append(f"longest cell: {longest.seconds / 60:.1f} min ({longest.experiment}, {longest.method_label})")
