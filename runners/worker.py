@@ -206,8 +206,10 @@ def main(read_fd: int, write_fd: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     rx = Connection(read_fd, writable=False)
     tx = Connection(write_fd, readable=False)
+    t_import = time.perf_counter()
     from shapeuq.runners.cell import base_result, prepare, run_cell
 
+    startup_s = time.perf_counter() - t_import  # the harness's own imports, charged to the first cell
     done = 0
     while True:
         try:
@@ -221,7 +223,8 @@ def main(read_fd: int, write_fd: int) -> None:
             prepare(cell)
         except Exception:  # noqa: BLE001 - run_cell imports again and records the traceback
             pass
-        import_s = time.perf_counter() - t0  # the first cell of a worker pays its imports
+        import_s = time.perf_counter() - t0 + startup_s  # the first cell of a worker pays its imports
+        startup_s = 0.0
         tx.send(("started", cell.key))
         result = run_cell(cell, import_s=import_s)
         done += 1

@@ -97,3 +97,17 @@ def test_estimate_reproduces_the_measured_cells_and_scales_the_fit(discovered):
     unknown = dataclasses.replace(cells[0], method="nope", method_label="nope")
     lines = report(estimate([unknown], rows), "toy", [2], startup_s=1.0)
     assert any("no measured row" in line for line in lines)
+
+
+def test_a_workers_first_cell_pays_its_imports(discovered, tmp_path):
+    from shapeuq.runners.execute import run_plan
+    from shapeuq.runners.store import Store
+
+    cells = [c for c in load_suite(str(TOY_SUITE)).cells if c.method_label == "toy-mean"]
+    with Store(tmp_path) as store:
+        run_plan(cells, store, suite="toy", jobs=1, quiet=True)
+        rows = sorted(store.rows(suite="toy"), key=lambda r: r["diagnostics"]["worker_cell"])
+    assert len(rows) >= 2 and all(r["status"] == "ok" for r in rows)
+    first, later = rows[0]["diagnostics"], rows[1]["diagnostics"]
+    assert first["worker_cell"] == 1 and first["time.import_s"] > 10 * later["time.import_s"]
+    assert all(r["diagnostics"]["time.total_s"] > 0 for r in rows)
