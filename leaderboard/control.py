@@ -133,3 +133,18 @@ def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None) -> list[Path]:
+    """The control experiment's `extras`: its pooled scores under its own table, the control beside
+    the hearts under the samplers' table, and the SBC rank histograms."""
+    summary = control_summary(rows)
+    if not summary:
+        return []
+    if EXPERIMENT in tables:
+        tables[EXPERIMENT].extra = ["### Pooled over the replicates", ""] + control_lines(summary)
+    beside = misfit_table(rows, summary)
+    if beside and HEARTS_EXPERIMENT in tables:
+        tables[HEARTS_EXPERIMENT].extra = ["### Inference error or model misfit? The control beside the hearts", ""] + beside
+    made = sbc_histograms(summary, fig_dir / f"{EXPERIMENT}_sbc.png") if fig_dir is not None else None
+    return [made] if made is not None else []

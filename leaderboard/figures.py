@@ -282,3 +282,31 @@ def certainty_slices(rows: list[dict], out: Path, load: Callable[[str], dict], m
     fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out
+
+
+# --- figures an experiment names in its Presentation: fn(ok_rows, out_dir, experiment, load) ----
+
+def ac_boxplots_by_condition(rows: list[dict], out_dir: Path, experiment: str, load) -> list[Path]:
+    """AC boxplots per method, one file per condition (`<experiment>_ac_boxplots[_<condition>].png`)."""
+    return per_condition(rows, out_dir, f"{experiment}_ac_boxplots",
+                         lambda rs, p, c: ac_boxplots(rs, p, f"{experiment}: {c}"))
+
+
+def ess_and_cost(rows: list[dict], out_dir: Path, experiment: str, load) -> Path | None:
+    """`<experiment>_ess.png`: ESS/s, wall time and gradient evaluations against the draws (Table I)."""
+    return cost_figure(rows, out_dir / f"{experiment}_ess.png")
+
+
+def error_std_boxplots(rows: list[dict], out_dir: Path, experiment: str, load) -> Path | None:
+    """`<experiment>_boxplots.png`: node error and std per sparsity level (Fig. 1)."""
+    return sparsity_boxplots(rows, out_dir / f"{experiment}_boxplots.png", load)
+
+
+def zeta2_scatter(rows: list[dict], out_dir: Path, experiment: str, load) -> Path | None:
+    """`<experiment>_zeta2.png`: inferred zeta^2 against the injected noise (Fig. 5)."""
+    return noise_scatter(rows, out_dir / f"{experiment}_zeta2.png")
+
+
+def rv_certainty(rows: list[dict], out_dir: Path, experiment: str, load) -> Path | None:
+    """`<experiment>_certainty.png`: RV certainty slices against the true RV (Fig. 3)."""
+    return certainty_slices(rows, out_dir / f"{experiment}_certainty.png", load)

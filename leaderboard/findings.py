@@ -202,12 +202,12 @@ def ood(rows) -> Finding:
     return Finding("ood", claim, verdict, "healthy -> pathological: " + "; ".join(parts) + ".")
 
 
-# each check and the experiment whose rows it reads
-CHECKS = {sparsity: "sparsity", samplers: "samplers", localisation: "samplers", noise: "noise",
-          baselines: "baselines", wellspecified: "wellspecified", ood: "ood"}
-
-
 def findings(rows) -> list[Finding]:
-    """Every check whose experiment has rows."""
-    present = {r["experiment"] for r in rows}
-    return [check(rows) for check, exp in CHECKS.items() if exp in present]
+    """The checks that the experiments with rows declare (their `Presentation.findings`), in row order."""
+    from shapeuq.leaderboard.layout import presentation, resolve
+
+    out = []
+    for exp in dict.fromkeys(r["experiment"] for r in rows):
+        show = presentation(exp)
+        out += [resolve(ref)(rows) for ref in (show.findings if show is not None else ())]
+    return out

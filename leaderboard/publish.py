@@ -21,11 +21,9 @@ from typing import Any
 
 from shapeuq.core.registry import MetricSpec
 from shapeuq.leaderboard import figures as figs
-from shapeuq.leaderboard.control import EXPERIMENT as CONTROL_EXPERIMENT
-from shapeuq.leaderboard.control import HEARTS_EXPERIMENT, control_lines, control_summary, misfit_table, sbc_histograms
 from shapeuq.leaderboard.findings import findings as compute_findings
 from shapeuq.leaderboard.html import Section, render_html
-from shapeuq.leaderboard.layout import CI_NOTE, layout_for, write_findings_block
+from shapeuq.leaderboard.layout import CI_NOTE, layout_for, presentation, resolve, write_findings_block
 from shapeuq.leaderboard.stats import Summary, bootstrap_mean
 from shapeuq.runners.store import Store
 
@@ -326,34 +324,24 @@ def write_csv(table: Table, path: Path) -> None:
 
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
+    """The reliability diagrams (a panel per condition), then the figures the experiment declares."""
     ok = [r for r in rows if r["status"] == "ok"]
-    made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]  # a panel per condition
-    if exp in ("samplers", "baselines", "noise"):
-        made += figs.per_condition(ok, out, f"{exp}_ac_boxplots", lambda rs, p, c: figs.ac_boxplots(
-            rs, p, f"{exp}: {c}"))
-    if exp == "cost":
-        made.append(figs.cost_figure(ok, out / "cost_ess.png"))
-    if exp == "sparsity":
-        made.append(figs.sparsity_boxplots(ok, out / "sparsity_boxplots.png", load))
-    if exp == "noise":
-        made.append(figs.noise_scatter(ok, out / "noise_zeta2.png"))
-    if exp == "multichamber":
-        made.append(figs.certainty_slices(ok, out / "multichamber_certainty.png", load))
+    made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]
+    show = presentation(exp)
+    for ref in (show.figures if show is not None else ()):
+        drawn = resolve(ref)(ok, out, exp, load)
+        made += drawn if isinstance(drawn, list) else [drawn]
     return [p for p in made if p is not None]
 
 
-def _add_control(tables: dict[str, Table], rows: list[dict], fig_dir: Path | None) -> Path | None:
-    """The control's pooled scores under its table, the control beside the hearts under the samplers'."""
-    summary = control_summary(rows)
-    if not summary:
-        return None
-    if CONTROL_EXPERIMENT in tables:
-        tables[CONTROL_EXPERIMENT].extra = ["### Pooled over the replicates", ""] + control_lines(summary)
-    beside = misfit_table(rows, summary)
-    if beside and HEARTS_EXPERIMENT in tables:
-        tables[HEARTS_EXPERIMENT].extra = (["### Inference error or model misfit? The control beside the hearts", ""]
-                                           + beside)
-    return sbc_histograms(summary, fig_dir / f"{CONTROL_EXPERIMENT}_sbc.png") if fig_dir is not None else None
+def _extras(tables: dict[str, Table], rows: list[dict], fig_dir: Path | None) -> dict[str, list[Path]]:
+    """What the experiments' `extras` add (tables pooled across cells, their figures), per experiment."""
+    out: dict[str, list[Path]] = {}
+    for exp in tables:
+        show = presentation(exp)
+        for ref in (show.extras if show is not None else ()):
+            out.setdefault(exp, []).extend(resolve(ref)(rows, tables, fig_dir))
+    return out
 
 
 def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> list[Section]:
@@ -436,9 +424,8 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
                 made[exp] = _figures(exp, [r for r in rows if r["experiment"] == exp], fig_dir, store.load_array)
     if not tables:
         raise ValueError(f"no results to publish in {results}; run `shapeuq run SUITE` first")
-    control_figure = _add_control(tables, rows, fig_dir if figures else None)
-    if control_figure is not None:
-        made.setdefault(CONTROL_EXPERIMENT, []).append(control_figure)
+    for exp, paths in _extras(tables, rows, fig_dir if figures else None).items():
+        made.setdefault(exp, []).extend(paths)
     out_dir.mkdir(parents=True, exist_ok=True)
     for exp, paths in (extra_figures or {}).items():
         if exp in tables:

@@ -246,6 +246,8 @@ def cmd_publish(args: argparse.Namespace) -> int:
     from shapeuq.leaderboard.publish import publish
     from shapeuq.runners.store import Store
 
+    if args.plugin:  # a plugin experiment's presentation (layout, figures, findings) is registered by its module
+        _discover(args)
     readme = None if args.no_readme else (Path(args.readme) if args.readme else default_readme(args.out))
     extra = {}
     if args.surface_maps and not args.no_figures:

@@ -18,7 +18,7 @@ import numpy as np
 from shapeuq.core.registry import MetricSpec, dataset, method, metric, scenario
 from shapeuq.core.types import Method, ObservationError, Observation, Predictive, Reconstruction
 from shapeuq.datasets.shape import Shape
-from shapeuq.runners.experiments import Experiment, register
+from shapeuq.runners.experiments import Experiment, Presentation, register
 
 OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 OCTA_F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
@@ -63,8 +63,38 @@ def toy_uncovered(shape, observation, reconstruction):
     return {"toy_rv": float(np.mean(np.abs(pred.mean)))}
 
 
+def toy_figure(rows, out_dir, experiment, load):
+    """A plugin's own figure: toy_abs per method (what the leaderboard draws for the toy experiment)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    vals = [(r["method_label"], r["metrics"]["toy_abs"]) for r in rows if "toy_abs" in r["metrics"]]
+    if not vals:
+        return None
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.bar(range(len(vals)), [v for _, v in vals])
+    path = out_dir / f"{experiment}_abs.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def toy_finding(rows):
+    """A plugin's own findings line: is every toy cell's error below 20 mm?"""
+    from shapeuq.leaderboard.findings import Finding
+
+    errs = [r["metrics"]["toy_abs"] for r in rows if r["experiment"] == "toy" and "toy_abs" in r["metrics"]]
+    verdict = "agrees" if errs and max(errs) < 20 else "disagrees"
+    return Finding("toy", "toy errors stay below 20 mm", verdict, f"{len(errs)} cells, max {max(errs, default=0):.2f} mm.")
+
+
 register(Experiment("toy", "harness tests", metrics=("toy-error", "toy-uncovered"),
-                    metric_options={"toy-error": {"scale": 2.0}}))
+                    metric_options={"toy-error": {"scale": 2.0}},
+                    show=Presentation("Toy experiment (a plugin's own page)", ("toy_abs", "toy_std", "runtime_s"),
+                                      "toy_abs", ("toy_abs: twice the mean |predicted SDF| at the points.",),
+                                      figures=(toy_figure,), findings=(toy_finding,))))
 
 
 class ToyRecon(Reconstruction):
