@@ -126,7 +126,7 @@ def spsr_nodes(shape, observation, reconstruction, *, grid: int = 32, max_points
     rng = np.random.default_rng(seed)
     preds, truths = [], []
     for s in surfaces:
-        nodes = reconstruction_mesh(ref, s)[0]  # an open SPSR level set: EmptyMeshError, the metric not scored
+        nodes = reconstruction_mesh(ref, s, None)[0]  # an open SPSR level set: EmptyMeshError, the metric not scored
         if len(nodes) > max_points:
             nodes = nodes[np.sort(rng.choice(len(nodes), size=max_points, replace=False))]
         preds.append(reconstruction.predictive(nodes, s))
