@@ -16,15 +16,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from shapeuq.core.registry import method
-from shapeuq.core.types import Context, Method, Observation
+from shapeuq.core.types import Context, Observation
 from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
 from shapeuq.methods.deepsdf.posterior import (JointNoisePosterior, TorchPosterior, check_model, prior_factor,
                                                zeta2_from_unconstrained, zeta2_to_unconstrained)
+from shapeuq.methods.mcmc_common import LatentPosteriorMethod
 
 WEIGHTS = ("equal", "evidence")
 
@@ -132,7 +132,7 @@ class LaplaceParams:
 
 
 @method("laplace")
-class Laplace(Method):
+class Laplace(LatentPosteriorMethod):
     """Multimodal Laplace approximation of the DeepSDF latent posterior (needs the atlas; no normals).
 
     Returns iid mixture draws as `latent_samples` (1, samples, D), the MAPs, their potentials and
@@ -142,7 +142,6 @@ class Laplace(Method):
     """
 
     Params = LaplaceParams
-    needs = frozenset({"atlas"})
     requires = ("torch",)
 
     def fit(self, observation: Observation, context: Context):
@@ -183,15 +182,3 @@ class Laplace(Method):
         return draws_reconstruction(atlas, draws, zeta2, p, diagnostics, artifacts,
                                     z_mesh=comps.means[best, :atlas.latent_dim],
                                     misfit=misfit_for(self, observation, context))
-
-    def check(self, observation: Observation, context: Context) -> None:
-        from shapeuq.methods.mcmc_common import misfit_for
-
-        super().check(observation, context)
-        misfit_for(self, observation, context)
-
-    @classmethod
-    def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
-        from shapeuq.methods.deepsdf.misfit import input_digests
-
-        return input_digests(params, atlas_path)

@@ -186,17 +186,12 @@ def thin_pooled(latents: np.ndarray, n: int) -> np.ndarray:
     return pooled[np.linspace(0, len(pooled) - 1, n).round().astype(int)]
 
 
-class SampledLatentMethod(Method):
-    """Base of the MCMC methods: build the posterior, start the chains, sample, wrap the draws.
-
-    Subclasses implement `sample(posterior, init (chains, P), seed) -> SamplerResult`.
-    """
+class LatentPosteriorMethod(Method):
+    """Base of the methods that draw from the latent posterior (Laplace, HMC, NUTS): they need the
+    atlas, and with predictive="misfit" the atlas's misfit model (checked before any work; its file
+    joins the cell's key)."""
 
     needs = frozenset({"atlas"})
-
-    @abc.abstractmethod
-    def sample(self, posterior: TorchPosterior, init: np.ndarray, seed: int) -> SamplerResult:
-        """Run the chains from `init` (chains, P) and return their draws and diagnostics."""
 
     def check(self, observation: Observation, context: Context) -> None:
         super().check(observation, context)
@@ -207,6 +202,17 @@ class SampledLatentMethod(Method):
         from shapeuq.methods.deepsdf.misfit import input_digests
 
         return input_digests(params, atlas_path)
+
+
+class SampledLatentMethod(LatentPosteriorMethod):
+    """Base of the MCMC methods: build the posterior, start the chains, sample, wrap the draws.
+
+    Subclasses implement `sample(posterior, init (chains, P), seed) -> SamplerResult`.
+    """
+
+    @abc.abstractmethod
+    def sample(self, posterior: TorchPosterior, init: np.ndarray, seed: int) -> SamplerResult:
+        """Run the chains from `init` (chains, P) and return their draws and diagnostics."""
 
     def fit(self, observation: Observation, context: Context):
         self.check(observation, context)

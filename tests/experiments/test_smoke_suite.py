@@ -41,7 +41,14 @@ def test_experiment_specific_scores(smoke_results):
     bssd = by[("multichamber", "bssd", "lv_only")]
     assert "cd_lv_endo_mm" in bssd["metrics"] and "cd_rv_endo_mm" not in bssd["metrics"]  # RV not covered
     spsr = [r for r in rows if r["experiment"] == "baselines" and r["method"] == "spsr"]
-    assert len(spsr) == 2 and all({"ece", "ece_dist", "ece_on_spsr_nodes"} <= set(r["metrics"]) for r in spsr)
+    assert len(spsr) == 2
+    # SPSR's mesh keeps only closed components near the data; a surface it leaves open has no mesh, and
+    # the mesh-node scores say so instead of scoring nodes it does not claim
+    for r in spsr:
+        for fn, cols in (("calibration", {"ece", "ece_dist"}), ("spsr_nodes", {"ece_on_spsr_nodes"})):
+            assert cols <= set(r["metrics"]) or "empty" in r["diagnostics"].get(f"metric_error.{fn}", ""), (fn, r)
+    oracle = next(r for r in spsr if "oracle" in r["scenario_label"])
+    assert {"ece", "ece_dist", "ece_on_spsr_nodes"} <= set(oracle["metrics"])
     cost = [r for r in rows if r["experiment"] == "cost" and r["method"] == "nuts-numpyro"]
     assert sorted(r["params"]["samples"] for r in cost) == [10, 20]
     assert all(r["metrics"]["grad_evals"] > 0 and r["metrics"]["ess_bulk_mean"] > 0 for r in cost)
@@ -73,8 +80,10 @@ def test_html_page_in_headless_chromium(smoke_board, browser_page, tmp_path):
     page.on("request", lambda r: requests.append(r.url))
     page.goto((smoke_board / "index.html").as_uri())
     tables = page.eval_on_selector_all("table.sortable", "ts => ts.map(t => t.id)")
-    # one table per experiment, plus the control's pooled tables (ids "<experiment>-extra")
-    assert set(EXPERIMENTS) <= set(tables) and all(t in EXPERIMENTS or t.endswith("-extra") for t in tables)
+    # one table per experiment, plus the control's pooled tables (sections "<experiment>-extra")
+    sections = page.eval_on_selector_all("h2", "hs => hs.map(h => h.id)")
+    assert set(EXPERIMENTS) <= set(sections)
+    assert len(tables) == len(EXPERIMENTS) + sum(s.endswith("-extra") for s in sections)
     for exp in EXPERIMENTS:
         with open(smoke_board / f"{exp}.csv") as fh:
             n_rows = len(list(csv.DictReader(fh)))
