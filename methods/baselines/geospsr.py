@@ -37,7 +37,7 @@ import scipy.linalg
 from shapeuq.core.registry import method
 from shapeuq.core.types import SURFACES, Context, Method, Observation, Predictive, Reconstruction
 
-from .grid import MIN_POINTS, Grid, claimed_surface, fit_grid, marching_cubes
+from .grid import Grid, claimed_surface, fit_grid, marching_cubes, oriented_surfaces
 from .spsr import exponential_sum
 
 
@@ -251,19 +251,11 @@ class GeoSPSR(Method):
         prm = self.params
         prm.validate()
         gp = TorusGP.make(prm.modes, prm.lengthscale, prm.variance)
-        surfaces, diag, skipped = {}, {}, []
-        for s in observation.surfaces_present:
-            mask = observation.on(s)
-            if mask.sum() < MIN_POINTS:
-                skipped.append(SURFACES[s])
-                continue
-            nrm = observation.normals[mask]
-            norm = np.linalg.norm(nrm, axis=1, keepdims=True)
-            if np.any(norm <= 0) or not np.all(np.isfinite(nrm)):
-                raise ValueError(f"surface {SURFACES[s]}: some normals are zero or not finite; "
-                                 "every point needs an oriented normal")
+        surfaces, diag = {}, {}
+        observed, skipped = oriented_surfaces(observation)
+        for s, pts, unit_normals in observed:
             t0 = time.perf_counter()
-            surfaces[s] = fit_surface(gp, observation.points[mask], nrm / norm, sigma_n=prm.sigma_n, fill=prm.fill)
+            surfaces[s] = fit_surface(gp, pts, unit_normals, sigma_n=prm.sigma_n, fill=prm.fill)
             diag[f"fit_s_{SURFACES[s]}"] = time.perf_counter() - t0
         if skipped:
             diag["not_covered_few_points"] = ",".join(skipped)

@@ -310,6 +310,24 @@ class GridReconstruction(Reconstruction):
 MIN_POINTS = 4
 
 
+def oriented_surfaces(observation) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], list[str]]:
+    """([(surface, points, unit normals)] of every observed surface with at least MIN_POINTS points,
+    names of the surfaces skipped for too few); a zero or non-finite normal is an error naming its surface."""
+    out, skipped = [], []
+    for s in observation.surfaces_present:
+        mask = observation.on(s)
+        if mask.sum() < MIN_POINTS:
+            skipped.append(SURFACES[s])
+            continue
+        nrm = observation.normals[mask]
+        norm = np.linalg.norm(nrm, axis=1, keepdims=True)
+        if np.any(norm <= 0) or not np.all(np.isfinite(nrm)):
+            raise ValueError(f"surface {SURFACES[s]}: some normals are zero or not finite; "
+                             "every point needs an oriented normal")
+        out.append((s, observation.points[mask], nrm / norm))
+    return out, skipped
+
+
 def check_grid_params(grid: int, margin: float, units: str) -> None:
     """Shared validation of the grid baselines' parameters (clear messages for suite files)."""
     if grid < 8:
@@ -328,20 +346,10 @@ def reconstruct_surfaces(observation, solve, *, units: str) -> GridReconstructio
     """
     fields: dict[int, SurfaceField] = {}
     diag: dict[str, float | str] = {}
-    skipped = []
-    for s in observation.surfaces_present:
-        mask = observation.on(s)
-        if mask.sum() < MIN_POINTS:
-            skipped.append(SURFACES[s])
-            continue
-        pts = observation.points[mask]
-        nrm = observation.normals[mask]
-        norm = np.linalg.norm(nrm, axis=1, keepdims=True)
-        if np.any(norm <= 0) or not np.all(np.isfinite(nrm)):
-            raise ValueError(f"surface {SURFACES[s]}: some normals are zero or not finite; "
-                             "every point needs an oriented normal")
+    surfaces, skipped = oriented_surfaces(observation)
+    for s, pts, unit_normals in surfaces:
         t0 = time.perf_counter()
-        grid, mean, std = solve(pts, nrm / norm)
+        grid, mean, std = solve(pts, unit_normals)
         fields[s] = SurfaceField(grid=grid, mean=mean, std=std, points=pts)
         name = SURFACES[s]
         diag[f"fit_s_{name}"] = time.perf_counter() - t0
