@@ -152,9 +152,23 @@ def _png_width(raw: bytes) -> int:
     return int.from_bytes(raw[16:20], "big") if raw[:8] == b"\x89PNG\r\n\x1a\n" else 0
 
 
+def compact_png(raw: bytes) -> bytes:
+    """The same picture (same size) as a 256-colour palette PNG: matplotlib's plots use few colours, and
+    the page embeds every figure, so this keeps one self-contained file a few MB smaller."""
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(raw)) as im:
+        small = im.convert("RGBA").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
+        out = io.BytesIO()
+        small.save(out, format="PNG", optimize=True)
+    return out.getvalue() if out.tell() < len(raw) else raw
+
+
 def _img(path: Path) -> str:
     raw = Path(path).read_bytes()
-    data = base64.b64encode(raw).decode("ascii")
+    data = base64.b64encode(compact_png(raw) if _png_width(raw) else raw).decode("ascii")
     wide = ' class="wide"' if _png_width(raw) > WIDE_PX else ""
     return f'<img alt="{html.escape(Path(path).stem)}"{wide} src="data:image/png;base64,{data}">'
 

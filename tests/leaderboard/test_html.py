@@ -163,3 +163,28 @@ def test_published_figures_keep_their_aspect_in_headless_chromium(tmp_path, brow
         assert len(sizes) == 4
         for alt, nw, nh, cw, ch in sizes:
             assert abs((cw / ch) / (nw / nh) - 1) < 0.02, f"{alt}: natural {nw}x{nh}, shown {cw}x{ch} at {width}"
+
+
+def test_embedded_figures_are_compacted_without_changing_their_size(tmp_path):
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from PIL import Image
+
+    from shapeuq.leaderboard.html import compact_png
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
+    ax.imshow(np.random.default_rng(0).random((60, 90)), cmap="viridis")
+    fig.savefig(tmp_path / "f.png")
+    plt.close(fig)
+    raw = (tmp_path / "f.png").read_bytes()
+    small = compact_png(raw)
+    assert len(small) < len(raw)
+    with Image.open(io.BytesIO(raw)) as a, Image.open(io.BytesIO(small)) as b:
+        assert a.size == b.size
+        diff = np.abs(np.asarray(a.convert("RGB"), float) - np.asarray(b.convert("RGB"), float))
+        assert diff.mean() < 3.0  # 256 colours: close to the original everywhere
