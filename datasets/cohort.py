@@ -116,7 +116,9 @@ def _sex_and_size(shape_id: str, seed: int, rng: np.random.Generator) -> tuple[s
     return sex, generator.size_factor(sex, (perm[idx // 2] + 0.5) / count)
 
 
-def _atomic_savez(path: Path, **arrays: Any) -> None:
+def atomic_savez(path: Path, **arrays: Any) -> None:
+    """Write arrays to a compressed .npz through a temporary file and a rename, so that a reader
+    (another worker, a later run) never sees half a cache file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npz")
     os.close(fd)
@@ -159,7 +161,7 @@ def _save_shape(shape: Shape, path: Path) -> None:
     for s in range(len(SURFACES)):
         arrays[f"v{s}"] = shape.vertices[s]
         arrays[f"f{s}"] = shape.faces[s].astype(np.int32)
-    _atomic_savez(path, **arrays)
+    atomic_savez(path, **arrays)
 
 
 def _load_shape(shape_id: str, path: Path) -> Shape:
@@ -235,7 +237,7 @@ def training_samples(shape_id: str, seed: int = 0, n_near: int = NEAR_POINTS, n_
     parts.append(lo + (hi - lo) * rng.random((int(n_uniform), 3)))
     points = np.concatenate(parts).astype(np.float32)
     sdf = shape.sdf_all(points).astype(np.float32)
-    _atomic_savez(path, points=points, sdf=sdf)
+    atomic_savez(path, points=points, sdf=sdf)
     return {"points": points, "sdf": sdf}
 
 

@@ -3,7 +3,7 @@
 `control_summary` pools the `wellspecified` experiment per method: the coverage of all its
 replicates pooled (mean AC(q) over cells, then ECE), the mean single-replicate ECE with its Monte
 Carlo floor (`ece_floor`), the ECE near the surfaces and the SBC ranks' uniformity test.
-`misfit_table` puts each sampler's pooled control ECE next to its ECE on the hearts (the
+`beside_hearts` puts each sampler's pooled control ECE next to its ECE on the hearts (the
 `samplers` experiment's rows of the same method: paper likelihood, noise model, misfit
 predictive). `sbc_histograms` draws the rank histograms.
 """
@@ -87,7 +87,7 @@ def control_lines(summary: list[ControlRow]) -> list[str]:
     return lines
 
 
-def misfit_table(rows: list[dict], summary: list[ControlRow]) -> list[str]:
+def beside_hearts(rows: list[dict], summary: list[ControlRow]) -> list[str]:
     """Markdown: each control method's pooled control ECE next to its ECE on the hearts (samplers rows)."""
     hearts: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in _ok(rows, HEARTS_EXPERIMENT):
@@ -143,7 +143,7 @@ def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None) -> list[
         return []
     if EXPERIMENT in tables:
         tables[EXPERIMENT].extra = ["### Pooled over the replicates", ""] + control_lines(summary)
-    beside = misfit_table(rows, summary)
+    beside = beside_hearts(rows, summary)
     if beside and HEARTS_EXPERIMENT in tables:
         tables[HEARTS_EXPERIMENT].extra = ["### Inference error or model misfit? The control beside the hearts", ""] + beside
     made = sbc_histograms(summary, fig_dir / f"{EXPERIMENT}_sbc.png") if fig_dir is not None else None

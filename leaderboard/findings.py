@@ -175,7 +175,13 @@ def localisation(rows) -> Finding:
 
 
 def _healthy(shape_id: str) -> bool:
-    return shape_id.startswith(("test-", "val-", "train-"))
+    """A healthy cohort heart (`datasets.cohort.kind_of`); ids of other datasets count as not healthy."""
+    from shapeuq.datasets.cohort import kind_of
+
+    try:
+        return kind_of(shape_id) == "healthy"
+    except ValueError:
+        return False
 
 
 def ood(rows) -> Finding:

@@ -107,7 +107,7 @@ class AtlasDraws:
         return self._shapes[shape_id]
 
     def _cached(self, shape_id: str) -> AtlasShape:
-        from shapeuq.datasets.cohort import _atomic_savez, cache_dir
+        from shapeuq.datasets.cohort import atomic_savez, cache_dir
         from shapeuq.methods.deepsdf.atlas import load_atlas
 
         path = cache_dir() / "atlas-draws" / f"{self.version}-r{MESH_RESOLUTION}-seed{self.seed}" / f"{shape_id}.npz"
@@ -124,7 +124,7 @@ class AtlasDraws:
             except (OSError, KeyError, ValueError):
                 path.unlink(missing_ok=True)  # a broken cache file is rebuilt
         shape = self._build(shape_id)
-        _atomic_savez(path, latent=shape.params["latent"], prior_mean=shape.params["prior_mean"],
+        atomic_savez(path, latent=shape.params["latent"], prior_mean=shape.params["prior_mean"],
                       sbc_directions=shape.params["sbc_directions"], redraws=np.int64(shape.params["redraws"]),
                       **{f"v{s}": shape.vertices[s] for s in range(len(SURFACES))},
                       **{f"f{s}": shape.faces[s] for s in range(len(SURFACES))})
