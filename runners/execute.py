@@ -23,7 +23,7 @@ from typing import Any, Callable, Iterable
 from shapeuq.core import registry as core
 from shapeuq.runners.cell import base_result, now
 from shapeuq.runners.store import STATUSES, Store
-from shapeuq.runners.suite import Cell
+from shapeuq.runners.suite import Cell, canonical_json
 from shapeuq.runners.worker import WorkerProcess, cpu_slots, recycle_limit
 
 log = logging.getLogger(__name__)
@@ -78,29 +78,77 @@ class Attempts:
         return result if first is None else retried(result, first)
 
 
+def compile_signature(cell: Cell) -> str:
+    """What a fit compiles for: cells of one signature (method, settings, atlas, observation model
+    and size) reuse the programs a worker compiled for the first of them."""
+    return canonical_json([cell.method, cell.params, cell.atlas, cell.scenario, cell.scenario_params])
+
+
+class AffinityQueue:
+    """Pending cells in plan order, handed to workers so that each configuration compiles in as few
+    workers as it can: a worker takes the first cell of a signature it has run, else the first
+    of a signature no other worker has run, else the first cell (no worker ever waits)."""
+
+    def __init__(self, cells: list[Cell]) -> None:
+        self.cells = list(cells)
+        self.seen: dict[int, set[str]] = {}  # worker slot -> signatures it has taken
+        self._signatures = {c.key: compile_signature(c) for c in self.cells}
+
+    def __bool__(self) -> bool:
+        return bool(self.cells)
+
+    def push_front(self, cell: Cell) -> None:
+        self.cells.insert(0, cell)
+
+    def peek(self, slot: int) -> int:
+        """Index of the cell the worker in `slot` should take next."""
+        own = self.seen.get(slot, set())
+        others = set().union(*(sigs for s, sigs in self.seen.items() if s != slot))
+        fresh = None
+        for i, cell in enumerate(self.cells):
+            sig = self._signatures[cell.key]
+            if sig in own:
+                return i
+            if fresh is None and sig not in others:
+                fresh = i
+        return 0 if fresh is None else fresh
+
+    def take(self, slot: int, index: int) -> Cell:
+        cell = self.cells.pop(index)
+        self.seen.setdefault(slot, set()).add(self._signatures[cell.key])
+        return cell
+
+    def forget(self, slot: int) -> None:
+        """The worker in `slot` was replaced: its compiled programs are gone."""
+        self.seen.pop(slot, None)
+
+
 def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int | None = None,
               on_start: Callable[[Cell], None] | None = None) -> None:
     """Run cells on `jobs` persistent worker processes; call on_start(cell) when a worker takes a
     cell (optional) and on_result(cell, result) for each.
 
-    A worker whose memory mappings pass `recycle_limit(max_maps)` after a cell is replaced by a
+    Cells go to workers by `AffinityQueue` (a configuration's compiled programs are reused). A
+    worker whose memory mappings pass `recycle_limit(max_maps)` after a cell is replaced by a
     fresh process on the same core; a cell whose worker died is retried once (see `Attempts`).
     """
     limit = recycle_limit(max_maps)
-    pending = list(reversed(cells))
+    pending = AffinityQueue(cells)
     attempts = Attempts()
     workers = [WorkerProcess(cpu) for cpu in cpu_slots(max(1, min(jobs, len(cells))))]
     try:
         while pending or any(w.busy for w in workers):
             for i, w in enumerate(workers):
                 if not w.busy and pending:
+                    index = pending.peek(i)
                     try:
-                        w.submit(pending[-1])
+                        w.submit(pending.cells[index])
                     except (BrokenPipeError, OSError):  # died while idle: replace it, keep the cell
                         w.kill()
                         workers[i] = WorkerProcess(w.cpu)
+                        pending.forget(i)
                         continue
-                    cell = pending.pop()
+                    cell = pending.take(i, index)
                     if on_start is not None:
                         on_start(cell)
             busy = [w for w in workers if w.busy]
@@ -115,10 +163,11 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int |
                     if kind == "result":
                         on_result(cell, attempts.finish(cell, payload))
                         if w.worn_out(limit):
-                            _recycle(workers, w, limit)
+                            pending.forget(workers.index(_recycle(workers, w, limit)))
                     elif kind == "died":
                         final = attempts.died(cell, payload)
                         fresh = _replace(workers, w)
+                        pending.forget(workers.index(fresh))
                         if final is not None:
                             on_result(cell, final)
                             continue
@@ -126,12 +175,12 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int |
                             fresh.submit(cell)  # the retry runs in the process that replaces the dead one
                         except (BrokenPipeError, OSError):
                             fresh.cell = None
-                            pending.append(cell)
+                            pending.push_front(cell)
                 elif time.monotonic() >= w.deadline:
                     cell = w.cell
                     w.kill()
                     on_result(cell, attempts.finish(cell, timeout_result(cell)))
-                    _replace(workers, w)
+                    pending.forget(workers.index(_replace(workers, w)))
     finally:
         for w in workers:
             w.stop() if not w.busy else w.kill()
@@ -143,12 +192,13 @@ def _replace(workers: list[WorkerProcess], dead: WorkerProcess) -> WorkerProcess
     return fresh
 
 
-def _recycle(workers: list[WorkerProcess], worn: WorkerProcess, limit: int) -> None:
+def _recycle(workers: list[WorkerProcess], worn: WorkerProcess, limit: int) -> WorkerProcess:
     """Stop an idle worker whose mappings passed `limit` and start a fresh one on its core."""
     log.info("recycling worker %d after %d cells: %s memory mappings > limit %d", worn.proc.pid,
              worn.cells_done, worn.maps, limit)
     worn.stop()
-    workers[workers.index(worn)] = WorkerProcess(worn.cpu)
+    fresh = workers[workers.index(worn)] = WorkerProcess(worn.cpu)
+    return fresh
 
 
 _THREAD = threading.local()

@@ -129,3 +129,29 @@ def test_local_workers_are_pinned_one_core_each():
         assert os.sched_getaffinity(w.proc.pid) == {cpus[-1]}
     finally:
         w.kill()
+
+
+def _cell(method, shape, n=100):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(key=f"{method}/{shape}/{n}", method=method, params={"chains": 2}, atlas="default",
+                           scenario="surface_points", scenario_params={"n": n})
+
+
+def test_affinity_queue_keeps_each_configuration_on_one_worker():
+    from shapeuq.runners.execute import AffinityQueue
+
+    cells = [_cell(m, s) for m in ("a", "b") for s in range(3)] + [_cell("a", 0, n=200)]
+    queue = AffinityQueue(cells)
+    order = []
+    while queue:  # two workers taking turns, as if every cell took equally long
+        for slot in (0, 1):
+            if queue:
+                order.append((slot, queue.take(slot, queue.peek(slot)).key))
+    # each worker keeps its configuration; an observation of another size is another configuration
+    assert order == [(0, "a/0/100"), (1, "b/0/100"), (0, "a/1/100"), (1, "b/1/100"),
+                     (0, "a/2/100"), (1, "b/2/100"), (0, "a/0/200")]
+    queue = AffinityQueue([_cell("a", 0), _cell("a", 1)])
+    assert queue.take(0, queue.peek(0)).key == "a/0/100"
+    queue.forget(0)  # the worker was replaced: nothing compiled any more, and no other worker has "a"
+    assert queue.peek(1) == 0 and queue.peek(0) == 0
