@@ -4,7 +4,9 @@ For the shapes a cell scores (S = 100 draws at K = 500 nodes, 4000 nodes, a 32^3
 and one latent on the 64^3 mesh grid): the median time of `Atlas.sdf_mm_numpy(points, z,
 engine="torch")` and `engine="jax"` (the jitted batched path the metrics use), their achieved
 FLOP rate, and that rate as a fraction of the best single-thread matmul rate measured in this run
-(bench_atlas.best_matmul_rate, per engine). Single thread, pinned to one core.
+(bench_atlas.best_matmul_rate, per engine). Single thread, pinned to one core. Then the 64^3 mesh
+grid of training latents evaluated densely and as the level grid meshing uses (`level_grid`:
+exact only near the zero level sets): evaluations, time and their ratio, and whether the meshes agree.
 
 With `--cells EXPERIMENT/LABEL ...` it also fits those cells of a suite once each and scores every
 fit twice in one run: as before (no sharing between metrics, torch atlas) and as now (one mesh and
@@ -93,7 +95,7 @@ def score_cells(suite_name: str, wanted: list[str]) -> None:
         atlas = _load_atlas(cell.atlas) if "atlas" in cls.needs else None
         ctx = Context(seed=cell.method_seed(), threads=1, atlas=atlas, truth=shape if "truth" in cls.needs else None)
         t0 = time.perf_counter()
-        rec = cls(cls.make_params(cell.params)).fit(obs, ctx)
+        rec = cls(cls.make_params(cell.params)).run(obs, ctx)
         fit_s = time.perf_counter() - t0
         rec.diagnostics.update(runtime_s=fit_s, peak_rss_mb=0.0)
         results = {}
@@ -133,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     if not a.skip_kernels:
         kernels(load_atlas(a.atlas), a.rows or _JAX_ROWS, a.repeats, a.atlas)
+        mesh_grids(load_atlas(a.atlas), a.repeats)
     if a.cells:
         score_cells(a.suite, a.cells)
     return 0
@@ -164,6 +167,35 @@ def kernels(atlas, rows: int, repeats: int, name: str) -> None:
         gt, gj = flops / t_torch, flops / t_jax
         print(f"| {case} | {s} | {k} | {t_torch:.3f} | {t_jax:.3f} | {t_torch / t_jax:.2f} | {gt / 1e9:.1f} | "
               f"{gj / 1e9:.1f} | {gt / rates['torch']:.2f} | {gj / rates['jax']:.2f} | {diff:.1e} |")
+
+
+def mesh_grids(atlas, repeats: int, n: int = 64, latents: int = 6) -> None:
+    """The mesh grid, dense vs level grid, for the first training latents (same run, same engine)."""
+    from skimage.measure import marching_cubes
+
+    from shapeuq.methods.deepsdf.level_grid import level_grid
+
+    bounds = atlas.default_bounds()
+    axes = [np.linspace(bounds[0, i], bounds[1, i], n) for i in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    print(f"\nmesh grid {n}^3, engine {atlas.mesh_engine}: dense vs level grid (median of {repeats})")
+    print("| latent | dense evals | level evals | evals ratio | dense [s] | level [s] | time ratio | same faces, max vertex diff [mm] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for i in range(latents):
+        z = atlas.training_latents[i]
+        evaluate = lambda p, z=z: atlas.sdf_mm_numpy(p, z, engine=atlas.mesh_engine)  # noqa: E731
+        t_dense = median_time(lambda: evaluate(pts), repeats)
+        t_level = median_time(lambda: level_grid(evaluate, axes), repeats)
+        dense = evaluate(pts).reshape(n, n, n, -1)
+        level, evals = level_grid(evaluate, axes)
+        same, diff = True, 0.0
+        for s in range(dense.shape[-1]):
+            v1, f1, _, _ = marching_cubes(dense[..., s], 0.0)
+            v2, f2, _, _ = marching_cubes(level[..., s], 0.0)
+            same &= bool(np.array_equal(f1, f2))
+            diff = max(diff, float(np.abs(v1 - v2).max()) if same else float("nan"))
+        print(f"| {i} | {len(pts)} | {evals} | {len(pts) / evals:.2f} | {t_dense:.3f} | {t_level:.3f} | "
+              f"{t_dense / t_level:.2f} | {same}, {diff:.1e} |")
 
 
 if __name__ == "__main__":

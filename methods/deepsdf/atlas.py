@@ -18,6 +18,7 @@ import torch
 from shapeuq.core.types import SURFACES, MethodUnavailable, surface_index
 from shapeuq.methods.deepsdf.checkpoint import load_checkpoint
 from shapeuq.methods.deepsdf.jax_net import jax_forward, to_jax_params
+from shapeuq.methods.deepsdf.level_grid import level_grid
 from shapeuq.methods.deepsdf.network import SDFNet
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
@@ -226,7 +227,10 @@ class Atlas:
         return np.stack([self.center - self.scale, self.center + self.scale])
 
     def grid(self, z: np.ndarray, resolution: int = 128, bounds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(sdf_mm grid (n, n, n, 4), bounds (2, 3)) on a regular grid; the last one is cached."""
+        """(sdf_mm grid (n, n, n, 4), bounds (2, 3)) on a regular grid for meshing; the last one is cached.
+
+        Exact near the zero level sets, interpolated (with the same sign) elsewhere: see `level_grid`.
+        """
         z = np.asarray(z, dtype=np.float32).reshape(self.latent_dim)
         bounds = self.default_bounds() if bounds is None else np.asarray(bounds, dtype=np.float64).reshape(2, 3)
         n = int(resolution)
@@ -238,8 +242,7 @@ class Atlas:
         if self._grid_cache is not None and self._grid_cache[0] == key:
             return self._grid_cache[1], bounds
         axes = [np.linspace(bounds[0, i], bounds[1, i], n) for i in range(3)]
-        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        vol = self.sdf_mm_numpy(pts, z, engine=self.mesh_engine).reshape(n, n, n, self.n_surfaces)
+        vol, _ = level_grid(lambda pts: self.sdf_mm_numpy(pts, z, engine=self.mesh_engine), axes)
         self._grid_cache = (key, vol)
         return vol, bounds
 
