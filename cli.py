@@ -1,4 +1,8 @@
-"""The `shapeuq` command line: list, run, status, export, publish, show (and train-atlas).
+"""The `shapeuq` command line: list, run, estimate, status, export, publish, show, and the commands
+its layers own (train-atlas, build-cohort, fit-misfit).
+
+The top of the import graph: it imports the runners and the leaderboard, and nothing imports it
+(`tests/core/test_layers.py`). `python -m shapeuq.cli ARGS` is the same as `shapeuq ARGS`.
 
 Every command accepts `--plugin MODULE` (repeatable) to import extra methods, datasets,
 scenarios or metrics registered by that module; entry points of group `shapeuq.methods`

@@ -1,4 +1,5 @@
-"""The import direction of docs/design.md: core -> datasets -> methods -> metrics -> runners -> leaderboard.
+"""The import direction of docs/design.md: core -> datasets -> methods -> metrics -> runners -> leaderboard,
+with the command line (`shapeuq.cli`) above them all.
 
 Read from the source (every `import shapeuq.X` / `from shapeuq.X ...`, also inside functions), so a
 backwards import fails here before it becomes an import cycle or drags torch into the metrics.
@@ -14,10 +15,6 @@ ORDER = ("core", "datasets", "methods", "metrics", "runners", "leaderboard")
 #: Layers a layer must not import although they stand before it (CONTRIBUTING.md): the metrics
 #: score any method through the Reconstruction type only.
 FORBIDDEN = {"metrics": ("methods",)}
-#: Known backwards imports, each with why it is allowed for now.
-ALLOWED = {
-    ("runners/cli.py", "leaderboard"): "the CLI's `publish` command; the CLI belongs at the top of the graph",
-}
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -26,6 +23,8 @@ def _imports(path: Path) -> list[tuple[int, str]]:
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             found.append((node.lineno, node.module))
+            if node.module == "shapeuq":  # `from shapeuq import cli` imports shapeuq.cli
+                found += [(node.lineno, f"shapeuq.{alias.name}") for alias in node.names]
         elif isinstance(node, ast.Import):
             found += [(node.lineno, alias.name) for alias in node.names]
     return found
@@ -42,7 +41,7 @@ def _violations() -> list[str]:
                     continue
                 target = parts[1]
                 backwards = ORDER.index(target) > ORDER.index(layer)
-                if (backwards or target in FORBIDDEN.get(layer, ())) and (rel, target) not in ALLOWED:
+                if backwards or target in FORBIDDEN.get(layer, ()):
                     bad.append(f"{rel}:{line} imports {module} ({layer} must not import {target})")
     return bad
 
@@ -52,11 +51,15 @@ def test_import_direction():
     assert not bad, "backwards imports:\n" + "\n".join(bad)
 
 
-def test_allowed_exceptions_still_exist():
-    """An exception that is no longer needed is removed from ALLOWED (so it cannot hide a new one)."""
-    for rel, target in ALLOWED:
-        modules = [m for _, m in _imports(ROOT / rel)]
-        assert any(m.startswith(f"shapeuq.{target}") for m in modules), f"{rel} no longer imports {target}"
+def test_nothing_imports_the_cli():
+    """The CLI is the top of the graph: only tests import `shapeuq.cli` (benchmarks and scripts run it)."""
+    tops = [p for p in ROOT.iterdir() if p.name != "tests" and not p.name.startswith(".")]
+    paths = [p for top in tops for p in ([top] if top.suffix == ".py" else sorted(top.rglob("*.py")))]
+    assert ROOT / "runners" / "cell.py" in paths
+    bad = [f"{path.relative_to(ROOT).as_posix()}:{line} imports {module}"
+           for path in paths for line, module in _imports(path)
+           if module == "shapeuq.cli" or module.startswith("shapeuq.cli.")]
+    assert not bad, "only tests may import the CLI:\n" + "\n".join(bad)
 
 
 def test_core_imports_only_core():

@@ -8,7 +8,7 @@ import pytest
 @pytest.fixture(scope="session")
 def smoke_results(tmp_path_factory) -> Path:
     """Results directory of `shapeuq run smoke` (computed once per test session)."""
-    from shapeuq.runners.cli import main
+    from shapeuq.cli import main
 
     results = tmp_path_factory.mktemp("smoke") / "results"
     assert main(["run", "smoke", "--jobs", "2", "--quiet", "--results", str(results)]) == 0
@@ -18,7 +18,7 @@ def smoke_results(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def smoke_board(smoke_results, tmp_path_factory) -> Path:
     """The leaderboard published from the smoke run."""
-    from shapeuq.runners.cli import main
+    from shapeuq.cli import main
 
     board = tmp_path_factory.mktemp("board")
     assert main(["publish", "--results", str(smoke_results), "--out", str(board)]) == 0

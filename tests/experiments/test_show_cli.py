@@ -1,6 +1,6 @@
 """`shapeuq show shape ID --out FILE.png` renders a heart with an observation's points."""
 
-from shapeuq.runners.cli import main
+from shapeuq.cli import main
 
 
 def test_show_shape_with_observation(tmp_path):

@@ -39,7 +39,7 @@ params = {{ n = 100, sigma = 1.0 }}
 
 @pytest.fixture(scope="module")
 def control_rows(tmp_path_factory):
-    from shapeuq.runners.cli import main
+    from shapeuq.cli import main
 
     root = tmp_path_factory.mktemp("control")
     (root / "control.toml").write_text(SUITE)

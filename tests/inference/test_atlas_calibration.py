@@ -14,7 +14,7 @@ tempered likelihood as well.
 import pytest
 
 from shapeuq.core.types import MethodUnavailable
-from shapeuq.runners.cli import main
+from shapeuq.cli import main
 from shapeuq.runners.store import Store
 
 # the one-heart suite runs inside the first test's fixture; with the shipped atlas it takes more than

@@ -63,7 +63,7 @@ def test_same_seed_same_numbers_and_mesh_is_ground_truth(shape20):
 
 
 def test_end_to_end_through_the_harness(tmp_path, monkeypatch):
-    from shapeuq.runners.cli import main
+    from shapeuq.cli import main
 
     monkeypatch.syspath_prepend(PLUGINS)
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([PLUGINS, *filter(None, [os.environ.get("PYTHONPATH")])]))

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from harness_helpers import toy_suite
 
-from shapeuq.runners.cli import EXTERNAL_COMMANDS, main
+from shapeuq.cli import EXTERNAL_COMMANDS, main
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -207,7 +207,7 @@ def test_export_has_unique_columns_parameters_keys_and_reasons(discovered, tmp_p
 
 
 def test_export_refuses_a_metric_named_like_an_export_column(discovered, tmp_path):
-    from shapeuq.runners.cli import export_frame
+    from shapeuq.cli import export_frame
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import Cell
 

@@ -13,7 +13,7 @@ import pytest
 from harness_helpers import children, runner, toy_suite, wait_rows
 
 from shapeuq.runners import worker as worker_mod
-from shapeuq.runners.cli import main
+from shapeuq.cli import main
 from shapeuq.runners.execute import run_plan
 from shapeuq.runners.store import Store
 from shapeuq.runners.suite import load_suite

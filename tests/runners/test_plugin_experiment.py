@@ -5,7 +5,7 @@ import pytest
 
 @pytest.fixture(scope="module")
 def toy_board(tmp_path_factory):
-    from shapeuq.runners.cli import main
+    from shapeuq.cli import main
 
     root = tmp_path_factory.mktemp("toyboard")
     (root / "toy.toml").write_text('''name = "toy-board"

@@ -7,7 +7,7 @@ import pytest
 
 from shapeuq.core.registry import METHODS
 from shapeuq.runners import registry as discovery
-from shapeuq.runners.cli import main
+from shapeuq.cli import main
 
 PLUGIN_METHOD = '''
 from dataclasses import dataclass

@@ -43,7 +43,7 @@ def test_sigkilled_runner_is_marked_killed_on_the_next_run(discovered, tmp_path,
 
     from harness_helpers import runner, wait_rows
 
-    from shapeuq.runners.cli import main
+    from shapeuq.cli import main
 
     path = toy_suite(tmp_path, ['method = "toy-mean"\nparams = { sleep_s = 0.4 }'], reps=2)
     root = tmp_path / "results"

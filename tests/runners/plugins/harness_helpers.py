@@ -24,7 +24,7 @@ def toy_suite(tmp_path: Path, methods: list[str], *, timeout_s: float = 4, reps:
 
 def runner(root: Path, *args: str, plugin: str = "shapeuq_testplugin") -> subprocess.Popen:
     """Start `shapeuq run ARGS` as a subprocess writing to the store in `root`."""
-    cmd = [sys.executable, "-m", "shapeuq.runners.cli", "run", *args, "--plugin", plugin,
+    cmd = [sys.executable, "-m", "shapeuq.cli", "run", *args, "--plugin", plugin,
            "--results", str(root), "--quiet"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
