@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from shapeuq.core.registry import RegistryError
+from shapeuq.core.status import Status
 
 DEFAULT_RESULTS = "results"
 LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "suites")
@@ -126,7 +127,7 @@ def _reason_line(error: str | None, limit: int = 110) -> str:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from shapeuq.runners.store import STATUSES, Store
+    from shapeuq.runners.store import Store
 
     with Store(args.results, create=False) as store:
         suites = [args.suite] if args.suite else store.suites()
@@ -134,9 +135,9 @@ def cmd_status(args: argparse.Namespace) -> int:
             raise ValueError(f"--suite {args.suite!r} has no results in {store.path}; "
                              f"it holds {', '.join(store.suites()) or 'no suite yet'}")
         if args.failed:
-            bad = [r for suite in suites for r in store.rows(suite=suite) if r["status"] != "ok"]
-            order = {s: i for i, s in enumerate(("failed", "timeout", "skipped"))}
-            bad.sort(key=lambda r: order.get(r["status"], 9))
+            bad = [r for suite in suites for r in store.rows(suite=suite) if r["status"] != Status.OK]
+            order = {s: i for i, s in enumerate((Status.FAILED, Status.TIMEOUT, Status.SKIPPED))}
+            bad.sort(key=lambda r: order[r["status"]])
             print(f"{'key':<12} {'status':<8} {'experiment':<14} {'method':<28} {'shape':<10} {'scenario':<36} reason")
             for r in bad:
                 print(f"{r['key'][:12]:<12} {r['status']:<8} {r['experiment']:<14} {r['method_label']:<28} "
@@ -144,14 +145,14 @@ def cmd_status(args: argparse.Namespace) -> int:
             _log(f"{len(bad)} cell(s) not ok" + ("; `shapeuq show cell KEY` prints one with its traceback"
                                                  if bad else ""))
             return 0
-        print(f"{'suite':<12} {'experiment':<20} " + " ".join(f"{s:>8}" for s in STATUSES) + f" {'missing':>8}")
+        print(f"{'suite':<12} {'experiment':<20} " + " ".join(f"{s:>8}" for s in Status) + f" {'missing':>8}")
         for suite in suites:
             counts = store.counts(suite)
             missing = store.planned(suite) - sum(sum(c.values()) for c in counts.values())
             for exp, per in counts.items():
-                print(f"{suite:<12} {exp:<20} " + " ".join(f"{per[s]:>8}" for s in STATUSES) + f" {'':>8}")
+                print(f"{suite:<12} {exp:<20} " + " ".join(f"{per[s]:>8}" for s in Status) + f" {'':>8}")
             if missing:
-                print(f"{suite:<12} {'(not run yet)':<20} " + " ".join(f"{'':>8}" for _ in STATUSES) + f" {missing:>8}")
+                print(f"{suite:<12} {'(not run yet)':<20} " + " ".join(f"{'':>8}" for _ in Status) + f" {missing:>8}")
     return 0
 
 
@@ -198,7 +199,7 @@ def export_frame(results: str, suite: str | None = None):
         errors = {k[len("metric_error."):]: v for k, v in r["diagnostics"].items() if k.startswith("metric_error.")}
         records.append({
             "key": r["key"], "experiment": r["experiment"], "method": r["method_label"], "shape": r["shape"],
-            "scenario": r["scenario_label"], "repetition": r["repetition"], "status": r["status"],
+            "scenario": r["scenario_label"], "repetition": r["repetition"], "status": r["status"].value,
             "runtime_s": r["runtime_s"],
             **{f"param.{k}": _export_value(v) for k, v in r["params"].items()},
             **{f"scenario.{k}": _export_value(v) for k, v in r["scenario_params"].items()},
@@ -286,7 +287,7 @@ def cmd_show_cell(args: argparse.Namespace) -> int:
         columns = {c["name"]: c for c in store.columns()}
     print("\n".join(report(row, columns)))
     if args.out:
-        if row["status"] != "ok":
+        if row["status"] != Status.OK:
             draw_cell(row, Path(args.out))  # refuses, naming the reason
         _log(f"refitting cell {row['key'][:12]} ({row['method_label']} on "
              f"{args.heart or row['shape']}) to draw it...")

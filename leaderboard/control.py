@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shapeuq.core.status import Status
 from shapeuq.metrics.calibration import LEVELS, ece, level_column
 from shapeuq.metrics.control import SBC_DIRECTIONS, SBC_DRAWS, sbc_uniformity
 
@@ -37,7 +38,7 @@ class ControlRow:
 
 
 def _ok(rows: list[dict], experiment: str) -> list[dict]:
-    return [r for r in rows if r["experiment"] == experiment and r["status"] == "ok" and not r["reference"]]
+    return [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK and not r["reference"]]
 
 
 def _mean(xs) -> float | None:

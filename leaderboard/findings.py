@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import spearmanr
 
+from shapeuq.core.status import Status
+
 SAMPLERS = ("laplace", "hmc-pyro", "nuts-pyro", "hmc-numpyro", "nuts-numpyro")
 BASELINES = ("spsr", "bssd", "spsr-dist", "bssd-dist")
 
@@ -28,7 +30,7 @@ class Finding:
 
 
 def _ok(rows, experiment):
-    return [r for r in rows if r["experiment"] == experiment and r["status"] == "ok" and not r["reference"]]
+    return [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK and not r["reference"]]
 
 
 def _trend(xs, ys) -> tuple[float, float]:
@@ -104,8 +106,8 @@ def baselines(rows) -> Finding:
     base = [r for r in rows if r["method"] in BASELINES]
     if not base:
         return Finding("baselines", claim, "not enough cells", "no baseline cell in the store")
-    refused = [r for r in base if r["status"] == "skipped" and "normals" in (r["error"] or "")]
-    ok = [r for r in base if r["status"] == "ok"]
+    refused = [r for r in base if r["status"] == Status.SKIPPED and "normals" in (r["error"] or "")]
+    ok = [r for r in base if r["status"] == Status.OK]
     lv_only = [r for r in ok if r["scenario"] in ("lv_only", "sparsity")]
     uncovered = [r for r in lv_only if "cd_rv_endo_mm" not in r["metrics"]]
     parts = [f"{len(refused)} cells without normals were refused before any work"]

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from shapeuq.core.registry import MetricSpec
+from shapeuq.core.status import Status
 from shapeuq.leaderboard import figures as figs
 from shapeuq.leaderboard.findings import findings as compute_findings
 from shapeuq.leaderboard.html import Section, render_html
@@ -81,8 +82,8 @@ def _reasons(rows: list[dict]) -> list[str]:
     """Why cells of a row are not ok, or why an ok cell lacks metrics (counted, most common first)."""
     out = Counter()
     for r in rows:
-        if r["status"] != "ok":
-            out[f"{r['status']}: {_short_error(r['error'])}" if r["status"] != "timeout" else "timeout"] += 1
+        if r["status"] != Status.OK:
+            out[f"{r['status']}: {_short_error(r['error'])}" if r["status"] != Status.TIMEOUT else "timeout"] += 1
         for key, msg in r["diagnostics"].items():
             if key.startswith("metric_error."):
                 out[f"{key[len('metric_error.'):]} not scored: {_short_error(msg, 90)}"] += 1
@@ -118,7 +119,7 @@ def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> di
                                                              ).append(row)
     tables: dict[str, Table] = {}
     for exp, by_row in grouped.items():
-        seen = {k for rows in by_row.values() for r in rows if r["status"] == "ok" for k in r["metrics"]}
+        seen = {k for rows in by_row.values() for r in rows if r["status"] == Status.OK for k in r["metrics"]}
         names = [n for n in order if n in seen] + sorted(seen - set(order))
         if "runtime_s" not in names:
             names.append("runtime_s")
@@ -127,7 +128,7 @@ def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> di
         table = Table(experiment=exp, columns=columns, shown=[c for c in layout.columns if c in names],
                       rank_by=layout.rank_by, title=layout.title, notes=layout.notes, summary=layout.summary)
         for (label, scenario), rows in by_row.items():
-            ok = [r for r in rows if r["status"] == "ok"]
+            ok = [r for r in rows if r["status"] == Status.OK]
             values = {}
             for col in names:
                 vals = [r["metrics"].get(col, r["runtime_s"] if col == "runtime_s" else None) for r in ok]
@@ -325,7 +326,7 @@ def write_csv(table: Table, path: Path) -> None:
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
     """The reliability diagrams (a panel per condition), then the figures the experiment declares."""
-    ok = [r for r in rows if r["status"] == "ok"]
+    ok = [r for r in rows if r["status"] == Status.OK]
     made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]
     show = presentation(exp)
     for ref in (show.figures if show is not None else ()):

@@ -1,29 +1,31 @@
-"""Run one cell inside a worker process: shape -> observation -> fit -> metrics -> result dict.
+"""Run one cell inside a worker process: shape -> observation -> fit -> metrics -> CellResult.
 
-The result is a plain dict (picklable, arrays only under "artifacts") that the parent process
-writes to the store. Every random choice derives from the cell (see `Cell.observation_rng`
-and `Cell.method_seed`), so a cell gives the same numbers wherever it runs.
+`run_cell` takes the steps `observe`, `build`, `fit`, `score` and `assemble`; its result is a
+`CellResult` (picklable, arrays only under `artifacts`) that the parent process writes to the
+store. Every random choice derives from the cell (see `Cell.observation_rng` and
+`Cell.method_seed`), so a cell gives the same numbers wherever it runs.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import importlib.metadata
 import math
 import re
-import socket
 import sys
 import time
 import traceback
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from shapeuq.core import registry as core
 from shapeuq.core import timing
-from shapeuq.core.types import Context, MethodUnavailable, ObservationError
+from shapeuq.core.status import Status
+from shapeuq.core.types import Context, Method, MethodUnavailable, Observation, ObservationError, Reconstruction
 from shapeuq.metrics.geometry import EmptyMeshError
 from shapeuq.runners import registry as discovery
+from shapeuq.runners.result import CellResult, now
 from shapeuq.runners.suite import Cell
 
 # distribution name of each top-level module whose version goes into a row (when it was used)
@@ -31,10 +33,6 @@ PACKAGES = {"shapeuq": "shapeuq", "numpy": "numpy", "scipy": "scipy", "torch": "
             "pyro": "pyro-ppl", "jax": "jax", "numpyro": "numpyro", "arviz": "arviz",
             "open3d": "open3d", "trimesh": "trimesh", "skimage": "scikit-image"}
 _ATLASES: dict[str, Any] = {}
-
-
-def now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
 def package_versions() -> dict[str, str]:
@@ -108,13 +106,19 @@ def prepare(cell: Cell) -> None:
     pin_threads()
 
 
-def base_result(cell: Cell, status: str, error: str | None = None, **extra: Any) -> dict[str, Any]:
-    """A result dict with no metrics (used for failures decided by the parent, too)."""
-    result = {"key": cell.key, "status": status, "metrics": {}, "diagnostics": {}, "artifacts": {},
-              "runtime_s": None, "error": error, "versions": {"method": cell.method_version},
-              "host": socket.gethostname(), "started_at": now(), "finished_at": now()}
-    result.update(extra)
-    return result
+class Refused(ValueError):
+    """The method refused the cell before any work (ObservationError or MethodUnavailable, named in
+    the message): the cell is `skipped` with this reason."""
+
+
+@dataclass
+class Scores:
+    """What the metric functions returned for a cell: scalar columns, per-point arrays, and the
+    reason of each function that found no surface to score (EmptyMeshError)."""
+
+    metrics: dict[str, float] = field(default_factory=dict)
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    errors: dict[str, str] = field(default_factory=dict)
 
 
 def _time_truth(shape: Any) -> Any:
@@ -129,87 +133,123 @@ def _time_truth(shape: Any) -> Any:
     return shape
 
 
-def run_cell(cell: Cell, import_s: float = 0.0) -> dict[str, Any]:
+def observe(cell: Cell) -> tuple[Any, Observation]:
+    """The cell's true shape and the observation its scenario draws from it (`observation_rng`)."""
+    with timing.phase("truth"):
+        shape = _time_truth(core.DATASETS.get(cell.dataset).load(cell.shape))
+    with timing.phase("scenario"):
+        observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
+    return shape, observation
+
+
+def build(cell: Cell, shape: Any) -> tuple[Method, Context]:
+    """The cell's method with its parameters, and its context (seed, budget, and the atlas or the
+    truth when the method needs them). A missing atlas raises `Refused`."""
+    cls = core.METHODS.get(cell.method)
+    method = cls(cls.make_params(cell.params))
+    try:
+        context = Context(
+            seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
+            atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
+            truth=shape if "truth" in cls.needs else None,
+        )
+    except (ObservationError, MethodUnavailable) as exc:
+        raise Refused(f"{type(exc).__name__}: {exc}") from None
+    return method, context
+
+
+def fit(method: Method, observation: Observation, context: Context) -> tuple[Reconstruction, float]:
+    """Check the observation, then fit; return the reconstruction and the fit's wall time (the
+    `fit` phase). A refusal by the check raises `Refused`; an error in the fit propagates."""
+    try:
+        method.check(observation, context)
+    except (ObservationError, MethodUnavailable) as exc:
+        raise Refused(f"{type(exc).__name__}: {exc}") from None
+    t0 = time.perf_counter()
+    with timing.phase("fit"):
+        reconstruction = method.fit(observation, context)
+    return reconstruction, time.perf_counter() - t0
+
+
+def score(cell: Cell, shape: Any, observation: Observation, reconstruction: Reconstruction) -> Scores:
+    """Run the cell's metric functions. A function that raises ObservationError leaves its columns
+    missing (surface not covered); EmptyMeshError is recorded and the rest are scored; a non-finite
+    score raises (a broken predictive, never a score)."""
+    scores = Scores()
+    for name in cell.metrics:
+        fn = core.METRIC_FUNCTIONS.get(name)
+        try:
+            with timing.phase("metrics"):
+                values = fn(shape, observation, reconstruction, **cell.metric_options.get(name, {}))
+        except ObservationError:
+            continue
+        except EmptyMeshError as exc:
+            scores.errors[name] = str(exc)[:400]
+            continue
+        for col, val in values.items():
+            if val is None:
+                continue
+            if isinstance(val, np.ndarray) and val.ndim > 0:  # per-point arrays go to the artifacts
+                scores.arrays[col] = val
+                continue
+            val = float(val)
+            if not math.isfinite(val):
+                raise ValueError(f"returned {_nonfinite(val)} in metric column {col!r} of metric function "
+                                 f"{name!r}; scores must be finite (check the predictive mean and std "
+                                 f"of method {cell.method!r})")
+            scores.metrics[col] = val
+    return scores
+
+
+def assemble(cell: Cell, reconstruction: Reconstruction, scores: Scores,
+             extra: dict[str, Any]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The row's diagnostics (the method's scalars, then `extra` from the harness, then each metric
+    function's EmptyMeshError) and artifacts (the method's arrays, then the metrics' per-point
+    arrays); a non-finite diagnostic or a non-numeric artifact raises."""
+    diagnostics = {k: _scalar(v) for k, v in reconstruction.diagnostics.items()}
+    for name, val in diagnostics.items():
+        if isinstance(val, float) and not math.isfinite(val):
+            raise ValueError(f"returned {_nonfinite(val)} in diagnostic {name!r} of method {cell.method!r}")
+    diagnostics.update(extra)
+    diagnostics.update({f"metric_error.{name}": msg for name, msg in scores.errors.items()})
+    artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
+    artifacts.update(scores.arrays)
+    for name, arr in artifacts.items():
+        if arr.dtype.kind not in "biufc":
+            raise TypeError(f"artifact {name!r} of method {cell.method!r} has dtype {arr.dtype}; "
+                            "artifacts must be numeric arrays (put other values in diagnostics)")
+    return diagnostics, artifacts
+
+
+def run_cell(cell: Cell, import_s: float = 0.0) -> CellResult:
     """Run the cell and return its result; exceptions become `failed` with the traceback.
 
     The diagnostics of a finished cell hold its time breakdown (`time.<phase>_s`, see
     `shapeuq.core.timing`); `import_s` is the worker's import time for the cell before this call
     (`time.import_s`).
     """
-    started = now()
-    result = base_result(cell, "failed", started_at=started)
+    result = CellResult.empty(cell, Status.FAILED)
     clock = timing.start()
     clock.add("import", import_s)
     try:
         prepare(cell)
         reset_peak_rss()
-        with timing.phase("truth"):
-            shape = _time_truth(core.DATASETS.get(cell.dataset).load(cell.shape))
-        with timing.phase("scenario"):
-            observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
-        cls = core.METHODS.get(cell.method)
-        method = cls(cls.make_params(cell.params))
-        try:
-            context = Context(
-                seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
-                atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
-                truth=shape if "truth" in cls.needs else None,
-            )
-            method.check(observation, context)
-        except (ObservationError, MethodUnavailable) as exc:
-            result.update(status="skipped", error=f"{type(exc).__name__}: {exc}")
-            return result
-        t0 = time.perf_counter()
-        with timing.phase("fit"):
-            reconstruction = method.fit(observation, context)
-        runtime = time.perf_counter() - t0
+        shape, observation = observe(cell)
+        method, context = build(cell, shape)
+        reconstruction, runtime = fit(method, observation, context)
         # the harness's own measurements join the diagnostics before scoring, so `cost` sees them
         reconstruction.diagnostics.update(runtime_s=runtime, peak_rss_mb=peak_rss_mb())
-        t1 = time.perf_counter()
-        metrics: dict[str, float] = {}
-        metric_arrays: dict[str, np.ndarray] = {}
-        metric_errors: dict[str, str] = {}
-        for name in cell.metrics:
-            fn = core.METRIC_FUNCTIONS.get(name)
-            try:
-                with timing.phase("metrics"):
-                    values = fn(shape, observation, reconstruction, **cell.metric_options.get(name, {}))
-            except ObservationError:
-                continue  # surface not covered: its columns stay missing
-            except EmptyMeshError as exc:  # the method produced no surface: say so, score the rest
-                metric_errors[name] = str(exc)[:400]
-                continue
-            for col, val in values.items():
-                if val is None:
-                    continue
-                if isinstance(val, np.ndarray) and val.ndim > 0:  # per-point arrays go to the artifacts
-                    metric_arrays[col] = val
-                    continue
-                val = float(val)
-                if not math.isfinite(val):  # NaN or inf: a broken predictive, never a score
-                    raise ValueError(f"returned {_nonfinite(val)} in metric column {col!r} of metric function "
-                                     f"{name!r}; scores must be finite (check the predictive mean and std "
-                                     f"of method {cell.method!r})")
-                metrics[col] = val
-        diagnostics = {k: _scalar(v) for k, v in reconstruction.diagnostics.items()}
-        for name, val in diagnostics.items():
-            if isinstance(val, float) and not math.isfinite(val):
-                raise ValueError(f"returned {_nonfinite(val)} in diagnostic {name!r} of method {cell.method!r}")
-        diagnostics.update(metrics_s=time.perf_counter() - t1)
-        diagnostics.update(clock.diagnostics())
-        diagnostics.update({f"metric_error.{name}": msg for name, msg in metric_errors.items()})
-        artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
-        artifacts.update(metric_arrays)
-        for name, arr in artifacts.items():
-            if arr.dtype.kind not in "biufc":
-                raise TypeError(f"artifact {name!r} of method {cell.method!r} has dtype {arr.dtype}; "
-                                "artifacts must be numeric arrays (put other values in diagnostics)")
-        result.update(status="ok", metrics=metrics, diagnostics=diagnostics, artifacts=artifacts,
-                      runtime_s=runtime)
+        t0 = time.perf_counter()
+        scores = score(cell, shape, observation, reconstruction)
+        extra = {"metrics_s": time.perf_counter() - t0, **clock.diagnostics()}
+        result.diagnostics, result.artifacts = assemble(cell, reconstruction, scores, extra)
+        result.status, result.metrics, result.runtime_s = Status.OK, scores.metrics, runtime
+    except Refused as exc:
+        result.status, result.error = Status.SKIPPED, str(exc)
     except Exception:  # noqa: BLE001 - a failing cell is recorded, the run goes on
-        result.update(status="failed", error=traceback.format_exc(limit=30))
+        result.status, result.error = Status.FAILED, traceback.format_exc(limit=30)
     finally:
         timing.stop()
-        result["versions"] = {"method": cell.method_version, **package_versions()}
-        result["finished_at"] = now()
+        result.versions = {"method": cell.method_version, **package_versions()}
+        result.finished_at = now()
     return result

@@ -10,13 +10,13 @@ its method fitted again in this process. Same seed, same numbers up to thread-co
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shapeuq.core.status import Status
 from shapeuq.core.types import SURFACES
 from shapeuq.runners.suite import Cell
 
@@ -68,7 +68,7 @@ def report(row: dict[str, Any], columns: dict[str, dict] | None = None) -> list[
     lines.append("  scenario parameters: " + (json.dumps(row["scenario_params"], sort_keys=True)
                                               if row["scenario_params"] else "(none)"))
     if row["error"]:
-        lines.append("  reason:" if row["status"] != "failed" or "Traceback" not in row["error"] else "  traceback:")
+        lines.append("  reason:" if row["status"] != Status.FAILED or "Traceback" not in row["error"] else "  traceback:")
         lines += ["    " + ln for ln in row["error"].rstrip().splitlines()]
     errors = {k[len("metric_error."):]: v for k, v in row["diagnostics"].items() if k.startswith("metric_error.")}
     for name, msg in sorted(errors.items()):
@@ -93,24 +93,15 @@ def rebuild(cell: Cell, shape_id: str | None = None) -> tuple[Any, Any, Any, dic
     definition on another heart of the dataset (e.g. a pathological one), with that heart's observation."""
     import dataclasses
 
-    from shapeuq.core import registry as core
-    from shapeuq.core.types import Context
-    from shapeuq.runners.cell import _load_atlas, pin_threads
+    from shapeuq.runners.cell import build, fit, observe, pin_threads
 
     if shape_id is not None and shape_id != cell.shape:
         cell = dataclasses.replace(cell, shape=shape_id).with_key()
     pin_threads()
-    shape = core.DATASETS.get(cell.dataset).load(cell.shape)
-    observation = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
-    cls = core.METHODS.get(cell.method)
-    method = cls(cls.make_params(cell.params))
-    context = Context(seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
-                      atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
-                      truth=shape if "truth" in cls.needs else None)
-    method.check(observation, context)
-    t0 = time.perf_counter()
-    reconstruction = method.fit(observation, context)
-    return shape, observation, reconstruction, {"fit_s": time.perf_counter() - t0, "key": cell.key}
+    shape, observation = observe(cell)
+    method, context = build(cell, shape)
+    reconstruction, fit_s = fit(method, observation, context)
+    return shape, observation, reconstruction, {"fit_s": fit_s, "key": cell.key}
 
 
 @dataclass
@@ -149,7 +140,7 @@ def surface_map(shape: Any, observation: Any, reconstruction: Any, label: str, r
 
 def draw_cell(row: dict[str, Any], out: Path, shape_id: str | None = None, resolution: int = 40) -> Path:
     """Refit the cell and draw its observed points and mean surfaces coloured by std and by |error|."""
-    if row["status"] != "ok":
+    if row["status"] != Status.OK:
         reason = ([ln for ln in (row["error"] or "").splitlines() if ln.strip()] or ["no reason stored"])[-1].strip()
         raise ValueError(f"cell {row['key'][:12]} is {row['status']} ({reason}); it has no reconstruction to "
                          "draw; the report above (shapeuq show cell KEY without --out) says why")
@@ -266,7 +257,7 @@ def leaderboard_surface_maps(rows: list[dict[str, Any]], fig_dir: Path, *, max_m
     first pathological heart. Returns experiment -> [PNG]."""
     out: dict[str, list[Path]] = {}
     for exp, cond in SURFACE_MAP_CONDITIONS.items():
-        ok = [r for r in rows if r["experiment"] == exp and r["status"] == "ok" and not r["reference"]
+        ok = [r for r in rows if r["experiment"] == exp and r["status"] == Status.OK and not r["reference"]
               and r["repetition"] == 0 and (cond is None or cond in r["scenario_label"])]
         if not ok:
             continue

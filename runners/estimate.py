@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable
 
+from shapeuq.core.status import Status
 from shapeuq.core.timing import PHASES
 
 OBS_SIZE_PARAMS = ("n",)  # scenario parameters that give the number of observed points
@@ -129,7 +130,7 @@ def estimate(cells: list[Any], rows: list[dict[str, Any]]) -> Estimate:
     """Estimate every planned cell (suite `Cell`s) from measured store rows."""
     by_exp: dict[tuple[str, str], list[dict]] = {}
     by_method: dict[str, list[dict]] = {}
-    usable = [r for r in rows if r.get("status") == "ok" and measured_phases(r) is not None]
+    usable = [r for r in rows if r.get("status") == Status.OK and measured_phases(r) is not None]
     for r in usable:
         by_exp.setdefault((r["experiment"], r["method_label"]), []).append(r)
         by_method.setdefault(r["method"], []).append(r)

@@ -21,13 +21,14 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from shapeuq.core import registry as core
-from shapeuq.runners.cell import base_result, now
-from shapeuq.runners.store import STATUSES, Store
+from shapeuq.core.status import Status
+from shapeuq.runners.result import CellResult, now
+from shapeuq.runners.store import Store
 from shapeuq.runners.suite import Cell, canonical_json
 from shapeuq.runners.worker import WorkerProcess, cpu_slots, recycle_limit
 
 log = logging.getLogger(__name__)
-OnResult = Callable[[Cell, dict[str, Any]], None]
+OnResult = Callable[[Cell, CellResult], None]
 
 
 def default_jobs() -> int:
@@ -37,22 +38,9 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
-def timeout_result(cell: Cell) -> dict[str, Any]:
-    return base_result(cell, "timeout", f"cell exceeded its time limit of {cell.timeout_s:g} s; "
-                                        "the worker was killed (raise timeout_s in the suite to allow more)")
-
-
-def retried(result: dict[str, Any], first_death: str) -> dict[str, Any]:
-    """Mark the result of a cell's second attempt, after its first worker died (`first_death`).
-
-    The note goes into the diagnostics of every retried row (ok or not) and is appended to the
-    reason of a row that is not ok, so a cell that died twice is failed with both reasons.
-    """
-    note = f"retried after {first_death}"
-    result.setdefault("diagnostics", {})["retried"] = note
-    if result["status"] != "ok":
-        result["error"] = f"{result['error']} ({note})"
-    return result
+def timeout_result(cell: Cell) -> CellResult:
+    return CellResult.empty(cell, Status.TIMEOUT, f"cell exceeded its time limit of {cell.timeout_s:g} s; "
+                                                  "the worker was killed (raise timeout_s in the suite to allow more)")
 
 
 class Attempts:
@@ -64,18 +52,18 @@ class Attempts:
     def __init__(self) -> None:
         self.first_death: dict[str, str] = {}
 
-    def died(self, cell: Cell, reason: str) -> dict[str, Any] | None:
+    def died(self, cell: Cell, reason: str) -> CellResult | None:
         """None: retry the cell; else its final `failed` result (it died twice)."""
         if cell.key not in self.first_death:
             self.first_death[cell.key] = reason
             log.warning("worker died running cell %s (%s); retrying it once in a fresh worker", cell.key, reason)
             return None
-        return self.finish(cell, base_result(cell, "failed", reason))
+        return self.finish(cell, CellResult.empty(cell, Status.FAILED, reason))
 
-    def finish(self, cell: Cell, result: dict[str, Any]) -> dict[str, Any]:
+    def finish(self, cell: Cell, result: CellResult) -> CellResult:
         """The result to record (marked as retried if it came from a second attempt)."""
         first = self.first_death.pop(cell.key, None)
-        return result if first is None else retried(result, first)
+        return result if first is None else result.retried(first)
 
 
 def compile_signature(cell: Cell) -> str:
@@ -219,8 +207,9 @@ def _drop_thread_worker(stop: bool = False) -> None:
         worker.stop() if stop else worker.kill()
 
 
-def _attempt(cell: Cell) -> tuple[str, dict[str, Any] | str]:
-    """Run the cell once in this thread's worker: ("result", dict), ("died", reason) or ("timeout", dict)."""
+def _attempt(cell: Cell) -> tuple[str, CellResult | str]:
+    """Run the cell once in this thread's worker: ("result", CellResult), ("died", reason) or
+    ("timeout", CellResult)."""
     worker = _thread_worker()
     try:
         worker.submit(cell)
@@ -242,7 +231,7 @@ def _attempt(cell: Cell) -> tuple[str, dict[str, Any] | str]:
             return "timeout", timeout_result(cell)
 
 
-def run_isolated(cell: Cell, max_maps: int | None = None) -> dict[str, Any]:
+def run_isolated(cell: Cell, max_maps: int | None = None) -> CellResult:
     """Run one cell in this thread's persistent worker process (the Dask task body).
 
     As in `run_local`: a cell whose worker died runs once more in a fresh worker, and a worker whose
@@ -285,7 +274,7 @@ def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs
             try:
                 result = future.result()
             except Exception as exc:  # noqa: BLE001 - e.g. the Dask worker itself was lost
-                result = base_result(cell, "failed", f"dask task failed: {exc!r}")
+                result = CellResult.empty(cell, Status.FAILED, f"dask task failed: {exc!r}")
             on_result(cell, result)
     finally:
         client.close()
@@ -340,7 +329,7 @@ class Progress:
 
     def __init__(self, total: int, quiet: bool, already: int, *, jobs: int = 1, stream: Any = None,
                  every: int | None = None):
-        self.counts: Counter[str] = Counter()
+        self.counts: Counter[Status] = Counter()
         self.total = total
         self.running: dict[str, str] = {}
         self.stream = stream if stream is not None else sys.stderr
@@ -367,8 +356,7 @@ class Progress:
 
     def _counts(self) -> str:
         done = sum(self.counts.values())
-        return (f"ok={self.counts['ok']} failed={self.counts['failed']} timeout={self.counts['timeout']} "
-                f"skipped={self.counts['skipped']} remaining={self.total - done}")
+        return " ".join(f"{s}={self.counts[s]}" for s in Status) + f" remaining={self.total - done}"
 
     def _running(self, limit: int = 3) -> str:
         names = list(self.running.values())
@@ -386,14 +374,14 @@ class Progress:
             self._postfix()
             self.bar.refresh()
 
-    def update(self, status: str, cell: Cell | None = None, error: str | None = None) -> None:
+    def update(self, status: Status, cell: Cell | None = None, error: str | None = None) -> None:
         """`cell` finished with `status`."""
-        self.counts[status] += 1
+        self.counts[Status(status)] += 1
         if cell is not None:
             self.running.pop(cell.key, None)
         if self.quiet:
             return
-        if status != "ok" and cell is not None:  # a line of its own, above the bar on a terminal
+        if status != Status.OK and cell is not None:  # a line of its own, above the bar on a terminal
             lines = [ln.strip() for ln in (error or "").splitlines() if ln.strip()]
             text = f"  {status}: {cell_name(cell)} ({(lines[-1] if lines else 'no reason')[:160]})"
             self.bar.write(text, file=self.stream) if self.bar is not None else self._line(text)
@@ -416,7 +404,7 @@ class Progress:
 
 def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
              scheduler: str | None = None, fresh: bool = False, quiet: bool = False,
-             max_maps: int | None = None) -> dict[str, int]:
+             max_maps: int | None = None) -> dict[Status, int]:
     """Run the cells not already `ok` (all with fresh) and write each result; return status counts.
 
     Cells of unavailable methods are recorded as `skipped` with the reason, without running.
@@ -428,23 +416,23 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     store.acquire()  # one runner per results directory (a second gets StoreBusy); released in the finally
     store.plan(suite, cells, metric_columns(cells))
     done = store.statuses()
-    to_run = [c for c in cells if fresh or done.get(c.key) != "ok"]
+    to_run = [c for c in cells if fresh or done.get(c.key) != Status.OK]
     progress = Progress(len(to_run), quiet, already=len(cells) - len(to_run), jobs=jobs)
     t0 = time.monotonic()
     run_id = store.start_run(suite=suite, started_at=now(),
                              cores=os.cpu_count(), jobs=jobs, executor=executor, git_revision=git_revision(),
                              planned=len(cells), computed=0, outcome="running")
 
-    def on_result(cell: Cell, result: dict[str, Any]) -> None:
+    def on_result(cell: Cell, result: CellResult) -> None:
         store.write(cell, result)
-        progress.update(result["status"], cell, result.get("error"))
+        progress.update(result.status, cell, result.error)
 
     outcome = "interrupted"
     try:
         runnable = []
         for cell in to_run:
             if cell.unavailable:
-                on_result(cell, base_result(cell, "skipped", f"method unavailable: {cell.unavailable}"))
+                on_result(cell, CellResult.empty(cell, Status.SKIPPED, f"method unavailable: {cell.unavailable}"))
             else:
                 runnable.append(cell)
         if runnable:
@@ -458,4 +446,4 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
         store.finish_run(run_id, finished_at=now(), computed=sum(progress.counts.values()),
                          wall_s=time.monotonic() - t0, outcome=outcome)
         store.release()
-    return {s: progress.counts[s] for s in STATUSES}
+    return {s: progress.counts[s] for s in Status}

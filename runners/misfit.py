@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shapeuq.core.status import Status
+
 SAMPLER = 'chains = 2, warmup = 50, samples = 100, n_predictive = 100, prior = "data", likelihood = "sum"'
 METHODS = {
     "laplace": 'n_maps = 8, map_steps = 150, samples = 300, n_predictive = 100, prior = "data", likelihood = "sum"',
@@ -43,7 +45,7 @@ def collect(store, suite: str) -> dict[str, dict[str, np.ndarray]]:
     """Per method: the concatenated per-point arrays of its ok cells, and the shapes they came from."""
     out: dict[str, dict[str, list]] = {}
     for row in store.rows(suite=suite):
-        if row["status"] != "ok":
+        if row["status"] != Status.OK:
             continue
         arts = row["artifacts"]
         if "misfit_residual" not in arts:

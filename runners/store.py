@@ -27,7 +27,9 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-STATUSES = ("ok", "failed", "timeout", "skipped")
+from shapeuq.core.status import Status
+from shapeuq.runners.result import CellResult
+
 DB_NAME = "results.sqlite"
 LOCK_NAME = "run.lock"
 CELL_COLUMNS = (
@@ -43,7 +45,7 @@ CREATE TABLE IF NOT EXISTS cells (
     method_label TEXT NOT NULL, params TEXT NOT NULL, dataset TEXT NOT NULL, shape TEXT NOT NULL,
     scenario TEXT NOT NULL, scenario_label TEXT NOT NULL, scenario_params TEXT NOT NULL,
     repetition INTEGER NOT NULL,
-    status TEXT NOT NULL CHECK (status IN ({", ".join(repr(s) for s in STATUSES)})),
+    status TEXT NOT NULL CHECK (status IN ({", ".join(repr(s.value) for s in Status)})),
     metrics TEXT NOT NULL, diagnostics TEXT NOT NULL, artifacts TEXT NOT NULL, runtime_s REAL,
     error TEXT, versions TEXT NOT NULL, host TEXT, started_at TEXT, finished_at TEXT,
     reference INTEGER NOT NULL DEFAULT 0, definition TEXT NOT NULL DEFAULT '{{}}'
@@ -236,21 +238,19 @@ class Store:
             return data["array"]
 
     # --- writes -------------------------------------------------------------------------
-    def write(self, cell: Any, result: dict[str, Any]) -> None:
+    def write(self, cell: Any, result: CellResult) -> None:
         """Insert or replace the row of one cell (its arrays are written first)."""
-        if result["status"] not in STATUSES:
-            raise ValueError(f"status must be one of {STATUSES}, got {result['status']!r}")
-        artifacts = {name: self.save_array(arr) for name, arr in result.get("artifacts", {}).items()}
+        artifacts = {name: self.save_array(arr) for name, arr in result.artifacts.items()}
         row = {
             "key": cell.key, "suite": cell.suite, "experiment": cell.experiment, "method": cell.method,
             "method_label": cell.method_label, "params": cell.params, "dataset": cell.dataset,
             "shape": cell.shape, "scenario": cell.scenario, "scenario_label": cell.scenario_label,
             "scenario_params": cell.scenario_params, "repetition": cell.repetition,
-            "status": result["status"], "metrics": result.get("metrics", {}),
-            "diagnostics": result.get("diagnostics", {}), "artifacts": artifacts,
-            "runtime_s": result.get("runtime_s"), "error": result.get("error"),
-            "versions": result.get("versions", {}), "host": result.get("host"),
-            "started_at": result.get("started_at"), "finished_at": result.get("finished_at"),
+            "status": Status(result.status).value, "metrics": result.metrics,
+            "diagnostics": result.diagnostics, "artifacts": artifacts,
+            "runtime_s": result.runtime_s, "error": result.error,
+            "versions": result.versions, "host": result.host,
+            "started_at": result.started_at, "finished_at": result.finished_at,
             "reference": int(bool(cell.reference)),
             "definition": cell.definition() if hasattr(cell, "definition") else {},
         }
@@ -321,12 +321,12 @@ class Store:
                             [*info.values(), run_id])
 
     # --- reads --------------------------------------------------------------------------
-    def statuses(self) -> dict[str, str]:
+    def statuses(self) -> dict[str, Status]:
         """key -> status of every cell in the store."""
-        return dict(self.db.execute("SELECT key, status FROM cells"))
+        return {key: Status(status) for key, status in self.db.execute("SELECT key, status FROM cells")}
 
     def rows(self, suite: str | None = None, experiment: str | None = None) -> list[dict[str, Any]]:
-        """Rows as dicts (JSON columns decoded), in plan order when a suite is given."""
+        """Rows as dicts (JSON columns decoded, `status` a Status), in plan order when a suite is given."""
         sql = f"SELECT {', '.join('c.' + c for c in CELL_COLUMNS)} FROM cells c"
         args: list[Any] = []
         where = []
@@ -347,15 +347,16 @@ class Store:
             row = dict(zip(CELL_COLUMNS, values))
             for col in JSON_COLUMNS:
                 row[col] = json.loads(row[col])
+            row["status"] = Status(row["status"])
             row["reference"] = bool(row["reference"])
             out.append(row)
         return out
 
-    def counts(self, suite: str | None = None) -> dict[str, dict[str, int]]:
+    def counts(self, suite: str | None = None) -> dict[str, dict[Status, int]]:
         """experiment -> status -> number of cells."""
-        out: dict[str, dict[str, int]] = {}
+        out: dict[str, dict[Status, int]] = {}
         for row in self.rows(suite=suite):
-            per = out.setdefault(row["experiment"], {s: 0 for s in STATUSES})
+            per = out.setdefault(row["experiment"], {s: 0 for s in Status})
             per[row["status"]] += 1
         return out
 

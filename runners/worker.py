@@ -3,7 +3,7 @@
 The parent starts `python -m shapeuq.runners.worker RFD WFD` with two pipes (not stdout, so a
 method's prints do not corrupt the protocol). Protocol: parent sends a Cell (or None to stop);
 the child answers ("started", key) once the cell's modules are imported and then
-("result", dict). A plain subprocess (not multiprocessing) so that Dask's daemonic worker
+("result", CellResult). A plain subprocess (not multiprocessing) so that Dask's daemonic worker
 processes can start one too.
 
 Each result carries the worker's count of memory mappings (`diagnostics["worker_maps"]`, lines of
@@ -142,7 +142,7 @@ class WorkerProcess:
         self.tx.send(cell)
 
     def receive(self) -> tuple[str, Any]:
-        """Read one message: ("started", key), ("result", dict) or ("died", reason)."""
+        """Read one message: ("started", key), ("result", CellResult) or ("died", reason)."""
         try:
             kind, payload = self.rx.recv()
         except (EOFError, OSError, ConnectionResetError):
@@ -153,7 +153,7 @@ class WorkerProcess:
             self.cell = None
             self.deadline = float("inf")
             self.cells_done += 1
-            self.maps = payload.get("diagnostics", {}).get("worker_maps")
+            self.maps = payload.diagnostics.get("worker_maps")
         return kind, payload
 
     def _death_reason(self) -> str:
@@ -207,7 +207,9 @@ def main(read_fd: int, write_fd: int) -> None:
     rx = Connection(read_fd, writable=False)
     tx = Connection(write_fd, readable=False)
     t_import = time.perf_counter()
-    from shapeuq.runners.cell import base_result, prepare, run_cell
+    from shapeuq.core.status import Status
+    from shapeuq.runners.cell import prepare, run_cell
+    from shapeuq.runners.result import CellResult
 
     startup_s = time.perf_counter() - t_import  # the harness's own imports, charged to the first cell
     done = 0
@@ -229,12 +231,12 @@ def main(read_fd: int, write_fd: int) -> None:
         result = run_cell(cell, import_s=import_s)
         done += 1
         worker = {"worker_maps": map_count(), "worker_pid": os.getpid(), "worker_cell": done}
-        result["diagnostics"].update(worker)
+        result.diagnostics.update(worker)
         try:
             tx.send(("result", result))
         except Exception as exc:  # noqa: BLE001 - e.g. a diagnostic that does not pickle
-            failed = base_result(cell, "failed", f"the cell's result could not be sent back: {exc!r}")
-            failed["diagnostics"].update(worker)
+            failed = CellResult.empty(cell, Status.FAILED, f"the cell's result could not be sent back: {exc!r}")
+            failed.diagnostics.update(worker)
             tx.send(("result", failed))
 
 

@@ -107,6 +107,7 @@ def test_html_page_in_headless_chromium(smoke_board, browser_page, tmp_path):
 def test_builder_reports_missing_cells(tmp_path, status):
     """A row whose cells all failed/timed out/skipped shows '—' with the reason; nothing is averaged away."""
     from shapeuq.leaderboard.publish import build_tables
+    from shapeuq.runners.result import CellResult
     from shapeuq.runners.suite import Cell
 
     store = Store(tmp_path)
@@ -118,8 +119,8 @@ def test_builder_reports_missing_cells(tmp_path, status):
                     reference=False).with_key()
         cells.append(cell)
         metrics = {"m": float(i)} if st == "ok" else {}
-        store.write(cell, {"status": st, "metrics": metrics, "diagnostics": {}, "artifacts": {}, "runtime_s": 1.0,
-                           "error": "ValueError: boom" if st != "ok" else None, "versions": {}})
+        store.write(cell, CellResult(cell.key, st, metrics=metrics, runtime_s=1.0,
+                                     error="ValueError: boom" if st != "ok" else None))
     store.plan("t", cells, [("m", "mm", "lower", "", "toy", 0)])
     table = build_tables(store, "t")["toy"]
     good, bad = table.rows

@@ -42,13 +42,13 @@ def test_ok_rows_carry_a_breakdown_that_sums_to_the_total(discovered):
     assert cells
     for cell in cells:
         result = run_cell(cell, import_s=0.25)
-        assert result["status"] == "ok", result["error"]
-        d = result["diagnostics"]
+        assert result.ok, result.error
+        d = result.diagnostics
         parts = [d[f"time.{p}_s"] for p in PHASES]
         assert all(v >= 0 for v in parts)
         assert d["time.total_s"] == pytest.approx(sum(parts))
         assert d["time.import_s"] >= 0.25  # the worker's imports before the cell
-        assert d["time.fit_s"] == pytest.approx(result["runtime_s"], abs=0.05)
+        assert d["time.fit_s"] == pytest.approx(result.runtime_s, abs=0.05)
         assert d["time.total_s"] >= d["metrics_s"]
     assert timing.current() is None  # run_cell leaves no breakdown running
 
@@ -79,7 +79,7 @@ def test_estimate_reproduces_the_measured_cells_and_scales_the_fit(discovered):
     rows = []
     for cell in cells:
         r = run_cell(cell)
-        rows.append({**r, "experiment": cell.experiment, "method_label": cell.method_label, "method": cell.method,
+        rows.append({**vars(r), "experiment": cell.experiment, "method_label": cell.method_label, "method": cell.method,
                      "params": cell.params, "scenario_params": cell.scenario_params,
                      "definition": cell.definition()})
     est = estimate(cells, rows)

@@ -208,6 +208,7 @@ def test_export_has_unique_columns_parameters_keys_and_reasons(discovered, tmp_p
 
 def test_export_refuses_a_metric_named_like_an_export_column(discovered, tmp_path):
     from shapeuq.cli import export_frame
+    from shapeuq.runners.result import CellResult
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import Cell
 
@@ -216,20 +217,17 @@ def test_export_refuses_a_metric_named_like_an_export_column(discovered, tmp_pat
                 repetition=0, seed=0, atlas="tiny", timeout_s=10, metrics=(), metric_options={}, modules=(),
                 reference=False).with_key()
     with Store(tmp_path) as store:
-        store.write(cell, {"status": "ok", "metrics": {"runtime_s": 2.0, "status": 1.0}, "diagnostics": {},
-                           "artifacts": {}, "runtime_s": 2.0, "error": None, "versions": {}})
+        store.write(cell, CellResult(cell.key, "ok", metrics={"runtime_s": 2.0, "status": 1.0}, runtime_s=2.0))
         store.plan("t", [cell], [("runtime_s", "s", "lower", "", "cost", 0)])
     with pytest.raises(ValueError, match="metric column.s. status have the name of an export column"):
         export_frame(str(tmp_path))
     with Store(tmp_path) as store:  # a metric that only repeats the harness's runtime_s is left out
-        store.write(cell, {"status": "ok", "metrics": {"runtime_s": 2.0, "m": 1.0}, "diagnostics": {},
-                           "artifacts": {}, "runtime_s": 2.0, "error": None, "versions": {}})
+        store.write(cell, CellResult(cell.key, "ok", metrics={"runtime_s": 2.0, "m": 1.0}, runtime_s=2.0))
     frame = export_frame(str(tmp_path))
     assert list(frame.columns) == ["key", "experiment", "method", "shape", "scenario", "repetition", "status",
                                    "runtime_s", "param.jitter", "scenario.n", "m", "error", "metric_errors"]
     with Store(tmp_path) as store:  # one that differs from it is refused
-        store.write(cell, {"status": "ok", "metrics": {"runtime_s": 3.0}, "diagnostics": {},
-                           "artifacts": {}, "runtime_s": 2.0, "error": None, "versions": {}})
+        store.write(cell, CellResult(cell.key, "ok", metrics={"runtime_s": 3.0}, runtime_s=2.0))
     with pytest.raises(ValueError, match="runtime_s have the name of an export column"):
         export_frame(str(tmp_path))
 

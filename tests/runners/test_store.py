@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from harness_helpers import TOY_SUITE
 
+from shapeuq.runners.result import CellResult
 from shapeuq.runners.store import Store, array_hash
 from shapeuq.runners.suite import load_suite
 
@@ -20,7 +21,7 @@ def result(key, status="ok", **kw):
             "artifacts": {}, "runtime_s": 0.1, "error": None, "versions": {"numpy": np.__version__},
             "host": "h", "started_at": "t0", "finished_at": "t1"}
     base.update(kw)
-    return base
+    return CellResult(**base)
 
 
 def test_round_trip_and_arrays(tmp_path, cells):
@@ -149,6 +150,7 @@ def test_killed_runner_is_marked_with_its_wall_time(tmp_path):
     code = """
 import os, signal, sys, time
 from types import SimpleNamespace
+from shapeuq.runners.result import CellResult
 from shapeuq.runners.store import Store
 s = Store(sys.argv[1]); s.acquire()
 run = s.start_run(suite="toy", started_at="2024-01-01T00:00:00+00:00", planned=3, computed=0, outcome="running")
@@ -157,7 +159,7 @@ for i in range(2):
     cell = SimpleNamespace(key=f"k{i}", suite="toy", experiment="e", method="m", method_label="m", params={},
                            dataset="d", shape=f"s{i}", scenario="c", scenario_label="c", scenario_params={},
                            repetition=0, reference=False)
-    s.write(cell, {"status": "ok", "metrics": {}, "versions": {}})
+    s.write(cell, CellResult(key=cell.key, status="ok"))
 time.sleep(1.0)
 os.kill(os.getpid(), signal.SIGKILL)
 """
