@@ -30,20 +30,10 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from bench_atlas import best_matmul_rate  # noqa: E402
+from bench_atlas import best_matmul_rate, median_time  # noqa: E402
 
 CASES = (("calibration nodes", 100, 500), ("node_errors nodes", 100, 4000),
          ("rv_certainty grid", 100, 32 ** 3), ("mesh grid 64^3", 1, 64 ** 3))
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up (jit compilation)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def _score(cell, shape, observation, reconstruction):

@@ -29,6 +29,18 @@ def _plt():
     return plt
 
 
+def _save(fig, out: Path, title: str | None = None) -> Path:
+    """Title the figure (if given), lay it out, write it to `out` and free it; returns `out`."""
+    if title is not None:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return out
+
+
 def _label(row: dict) -> str:
     return row.get("method_label") or row["method"]
 
@@ -117,11 +129,7 @@ def calibration_curves(rows: list[dict], out: Path, title: str, max_cols: int = 
         ax.legend(fontsize=6.5, loc="upper left")
     for extra in axes.ravel()[len(panels):]:
         extra.set_visible(False)
-    fig.suptitle(f"{title}: reliability per condition (band: range over hearts)")
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out, f"{title}: reliability per condition (band: range over hearts)")
 
 
 def ac_boxplots(rows: list[dict], out: Path, title: str, max_cols: int = 5) -> Path | None:
@@ -153,11 +161,7 @@ def ac_boxplots(rows: list[dict], out: Path, title: str, max_cols: int = 5) -> P
     ax.set(title="ECE (mean ± std)", ylabel="ECE")
     for extra in flat[n + 1:]:
         extra.set_visible(False)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out, title)
 
 
 def sparsity_boxplots(rows: list[dict], out: Path, load: Callable[[str], dict]) -> Path | None:
@@ -192,11 +196,8 @@ def sparsity_boxplots(rows: list[dict], out: Path, load: Callable[[str], dict]) 
                        for lv in levels]
                 ax.plot(pos, med, "-", lw=0.8, alpha=0.6, marker=".", ms=3)
             ax.set(ylabel=name, xlabel="observed LV points (lower l/5 of the y-range)", title=m)
-    fig.suptitle("sparsity: error and uncertainty against the number of points (lines: per-heart medians)")
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out, "sparsity: error and uncertainty against the number of points "
+                           "(lines: per-heart medians)")
 
 
 def cost_figure(rows: list[dict], out: Path) -> Path | None:
@@ -225,11 +226,8 @@ def cost_figure(rows: list[dict], out: Path) -> Path | None:
                 ax.axhline(float(np.mean(flat)), color=c, ls="--", lw=1, label=f"{m} (no samples parameter)")
             ax.set(xlabel="posterior samples per chain", ylabel=name, xscale="log", yscale="log")
     axes[0].legend(fontsize=7)
-    fig.suptitle("cost: effective samples per second, wall time and gradient evaluations (one CPU thread)")
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out, "cost: effective samples per second, wall time and gradient evaluations "
+                           "(one CPU thread)")
 
 
 def noise_scatter(rows: list[dict], out: Path) -> Path | None:
@@ -249,10 +247,7 @@ def noise_scatter(rows: list[dict], out: Path) -> Path | None:
     ax.set(xlabel=r"injected noise $\sigma_{in}$ [mm]", ylabel=r"posterior mean of $\zeta^2$ [mm$^2$]",
            title="noise inference")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def certainty_slices(rows: list[dict], out: Path, load: Callable[[str], dict], max_panels: int = 4) -> Path | None:

@@ -54,6 +54,13 @@ def refused(path, *parts: str) -> None:
         assert part in msg, msg
 
 
+def refused_edit(tmp_path, old: str, new: str, *parts: str) -> None:
+    """The toy suite (one method) with its first `old` replaced by `new` is refused naming every part."""
+    path = toy_suite(tmp_path, ['method = "toy-mean"'])
+    path.write_text(path.read_text().replace(old, new, 1))
+    refused(path, *parts)
+
+
 @pytest.mark.parametrize("old,new,message", [
     ("seed = 3", "seed = 3\nbogus = 1", "top level: unknown key(s) bogus; allowed: name, description"),
     ("seed = 3", "seed = -1", "seed: must be an integer >= 0"),
@@ -61,9 +68,7 @@ def refused(path, *parts: str) -> None:
     ('dataset = "toy"', 'dataset = "toys"', "dataset: unknown dataset 'toys'; allowed: "),
 ])
 def test_top_level_errors(discovered, tmp_path, old, new, message):
-    path = toy_suite(tmp_path, ['method = "toy-mean"'])
-    path.write_text(path.read_text().replace(old, new, 1))
-    refused(path, message)
+    refused_edit(tmp_path, old, new, message)
 
 
 @pytest.mark.parametrize("entry,message", [
@@ -104,26 +109,20 @@ def test_shape_errors(discovered, tmp_path, shapes, message):
 
 
 def test_scenario_and_experiment_errors(discovered, tmp_path):
+    points = 'scenario = "toy-points"'
+    refused_edit(tmp_path, points, points + '\nparams = { m = 3 }',
+                 "unknown parameter(s) m; allowed: n, sigma")
+    refused_edit(tmp_path, points, points + '\nparams = { n = "six" }',
+                 "params.n: must be a number")
+    refused_edit(tmp_path, "repetitions = 1", "repetitions = 0", "repetitions: must be an integer >= 1")
+    refused_edit(tmp_path, "timeout_s = 4", 'timeout_s = "long"', "timeout_s: must be a positive number")
     path = toy_suite(tmp_path, ['method = "toy-mean"'])
     text = path.read_text()
-    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "toy-points"\nparams = { m = 3 }'))
-    with pytest.raises(SuiteError, match=r"unknown parameter\(s\) m; allowed: n, sigma"):
-        load_suite(str(path))
-    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "toy-points"\nparams = { n = "six" }'))
-    with pytest.raises(SuiteError, match="params.n: must be a number"):
-        load_suite(str(path))
     path.write_text(text.replace("[experiments.toy]", "[experiments.toyy]").replace("experiments.toy.", "experiments.toyy."))
     with pytest.raises(SuiteError, match="unknown experiment 'toyy'; allowed: .*toy"):
         load_suite(str(path))
-    path.write_text(text.replace("repetitions = 1", "repetitions = 0"))
-    with pytest.raises(SuiteError, match="repetitions: must be an integer >= 1"):
-        load_suite(str(path))
-    path.write_text(text.replace("timeout_s = 4", 'timeout_s = "long"'))
-    with pytest.raises(SuiteError, match="timeout_s: must be a positive number"):
-        load_suite(str(path))
     path.write_text(text + "[\n")
-    with pytest.raises(SuiteError, match="not valid TOML"):
-        load_suite(str(path))
+    refused(path, "not valid TOML")
 
 
 def test_unknown_suite_name_lists_the_known_ones(discovered):
@@ -232,17 +231,14 @@ def test_unknown_atlas_is_refused_at_load(discovered, tmp_path):
     ("sparsity", "level = 6", "params.level: must be >= 1 and <= 5, got 6"),
 ])
 def test_scenario_values_are_refused_at_load(discovered, tmp_path, scenario, params, message):
-    path = toy_suite(tmp_path, ['method = "toy-mean"'])
-    path.write_text(path.read_text().replace('scenario = "toy-points"', f'scenario = "{scenario}"\nparams = {{ {params} }}'))
-    refused(path, message, "scenarios[0]")
+    refused_edit(tmp_path, 'scenario = "toy-points"', f'scenario = "{scenario}"\nparams = {{ {params} }}',
+                 message, "scenarios[0]")
 
 
 def test_scenario_sweep_values_are_checked_and_valid_ones_pass(discovered, tmp_path):
+    refused_edit(tmp_path, 'scenario = "toy-points"', 'scenario = "surface_points"\nsweep = { sigma = [0.5, -1.0] }',
+                 "sigma: must be >= 0.0, got -1.0")
     path = toy_suite(tmp_path, ['method = "toy-mean"'])
-    text = path.read_text()
-    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "surface_points"\nsweep = { sigma = [0.5, -1.0] }'))
-    with pytest.raises(SuiteError, match=r"sigma: must be >= 0.0, got -1.0"):
-        load_suite(str(path))
-    path.write_text(text.replace('scenario = "toy-points"', 'scenario = "surface_points"\n'
+    path.write_text(path.read_text().replace('scenario = "toy-points"', 'scenario = "surface_points"\n'
                                  'params = { n = 50, sigma = 1.0, normals = "oracle", surfaces = ["lv_endo", 1] }'))
     assert load_suite(str(path)).cells[0].scenario_params["normals"] == "oracle"
