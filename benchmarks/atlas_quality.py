@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
             rng = np.random.default_rng(np.random.SeedSequence([2026, k, len(surfaces)]))
             obs = observation(shape, surfaces, n_points, rng)
             t0 = time.perf_counter()
-            rec = method.fit(obs, Context(seed=k, atlas=atlas))
+            rec = method.run(obs, Context(seed=k, atlas=atlas))
             fit_s = time.perf_counter() - t0
             row = {"shape": sid, "split": cohort.split_of(sid), "kind": cohort.kind_of(sid),
                    "case": case, "fit_s": round(fit_s, 1),

@@ -79,7 +79,7 @@ def child(method: str, n: int, n_points: int) -> dict:
 
         obs = Observation(points=pts, surface=np.zeros(len(pts), int), sdf=np.zeros(len(pts)),
                           normals=nrm, normals_source="oracle")
-        BSSD(BSSD.make_params({"grid": n})).fit(obs, Context())
+        BSSD(BSSD.make_params({"grid": n})).run(obs, Context())
     else:
         import gpytoolbox
 
@@ -140,7 +140,7 @@ def reference_table(suite: str = "default") -> None:
         shape = DATASETS.get(cell.dataset).load(sid)
         obs = SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
         ref = reference_meshes(obs)
-        recs = {m: METHODS.get(m)(METHODS.get(m).make_params({"grid": grid})).fit(obs, Context()) for m in methods}
+        recs = {m: METHODS.get(m)(METHODS.get(m).make_params({"grid": grid})).run(obs, Context()) for m in methods}
         for s in sorted(ref):
             truth = shape.mesh(s)
             out = []

@@ -38,7 +38,7 @@ def fit_time(atlas_name: str, k: int, seed: int, cache: str) -> float:
     cls = METHODS.get("nuts-numpyro")
     params = cls.make_params({"chains": 2, "warmup": 50, "samples": 50, "max_tree_depth": 5, "prior": "data"})
     t0 = time.perf_counter()
-    cls(params).fit(lv_observation(atlas, k, seed=seed), Context(seed=seed, atlas=atlas))
+    cls(params).run(lv_observation(atlas, k, seed=seed), Context(seed=seed, atlas=atlas))
     return time.perf_counter() - t0
 
 

@@ -70,7 +70,7 @@ def run_method(name: str, atlas, obs, seed: int = 0, **params):
 
     cls = METHODS.get(name)
     t0 = time.perf_counter()
-    rec = cls(cls.make_params({**PRIOR, **params})).fit(obs, Context(seed=seed, atlas=atlas))
+    rec = cls(cls.make_params({**PRIOR, **params})).run(obs, Context(seed=seed, atlas=atlas))
     wall = time.perf_counter() - t0
     ess = ess_bulk(rec.artifacts["latent_samples"])
     d = rec.diagnostics

@@ -7,14 +7,14 @@ Everything here is plain numpy so that every layer can import it cheaply.
 from __future__ import annotations
 
 import abc
-import dataclasses
 import hashlib
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable, ClassVar
 
 import numpy as np
 
+from shapeuq.core.params import check_values, coerce, dataclass_specs
 from shapeuq.core.timing import phase
 
 SURFACES: tuple[str, ...] = ("lv_endo", "lv_epi", "rv_endo", "rv_epi")
@@ -323,11 +323,14 @@ class Method(abc.ABC):
     """Base class of every method; subclasses register with `@method("name")`.
 
     Class attributes:
-      Params     frozen dataclass of parameters (defaults = the suite defaults)
+      Params     frozen dataclass of parameters (defaults = the suite defaults); declare choices and
+                 ranges with `core.params.param`, cross-field rules in `Params.validate()`
       needs      subset of {"atlas", "normals", "truth"}
       requires   importable module names; missing ones make the method "unavailable"
       version    code version; bump it when results change, so that cached cells recompute
       reference  True for reference rows (oracle, overconfident) that know the truth
+
+    Callers use `run()` (final); subclasses implement `fit()` and may extend `check()`.
     """
 
     name: ClassVar[str] = ""
@@ -337,46 +340,36 @@ class Method(abc.ABC):
     version: ClassVar[str] = "1"
     reference: ClassVar[bool] = False
 
+    def __init_subclass__(cls, **kwargs: Any):
+        super().__init_subclass__(**kwargs)
+        if "run" in cls.__dict__:
+            raise TypeError(f"{cls.__name__} overrides Method.run, which is final (it checks before "
+                            "and validates after fit); implement fit() and check() instead")
+
     def __init__(self, params: Any = None):
         if self.Params is None:
             raise TypeError(f"{type(self).__name__} must define a frozen dataclass `Params`")
-        self.params = params if params is not None else self.Params()
+        self.params = self.checked_params(params if params is not None else self.Params())
 
     @classmethod
     def make_params(cls, values: dict[str, Any] | None = None, *, where: str = "") -> Any:
-        """Build Params from a dict, rejecting unknown keys and wrong types with a clear message."""
-        values = dict(values or {})
-        fields = {f.name: f for f in dataclasses.fields(cls.Params)}
-        unknown = sorted(set(values) - set(fields))
-        loc = f"{where}: " if where else ""
-        if unknown:
-            raise ValueError(
-                f"{loc}unknown parameter(s) {', '.join(unknown)} for method {cls.name!r}; "
-                f"allowed: {', '.join(fields) or '(none)'}"
-            )
-        for key, val in values.items():
-            default = fields[key].default
-            if default is dataclasses.MISSING or default is None or val is None:
-                continue
-            if isinstance(default, bool) and not isinstance(val, bool):
-                raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be true or false, got {val!r}")
-            if isinstance(default, (int, float)) and not isinstance(default, bool):
-                if isinstance(val, bool) or not isinstance(val, (int, float)):
-                    raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be a number, got {val!r}")
-                if isinstance(default, int) and isinstance(val, float) and not val.is_integer():
-                    raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be an integer, got {val!r}")
-                values[key] = type(default)(val)
-            if isinstance(default, str) and not isinstance(val, str):
-                raise ValueError(f"{loc}parameter {key!r} of {cls.name!r} must be a string, got {val!r}")
-            if isinstance(default, tuple) and isinstance(val, list):
-                values[key] = tuple(val)
-        params = cls.Params(**values)
+        """Build Params from a dict (e.g. a suite's), refusing unknown keys, wrong types and values
+        outside the declared choices and ranges with a message naming parameter, value and what is allowed."""
+        values = coerce(dataclass_specs(cls.Params), dict(values or {}), owner=cls.name, kind="method",
+                        where=where)
+        return cls.checked_params(cls.Params(**values), where=where)
+
+    @classmethod
+    def checked_params(cls, params: Any, where: str = "") -> Any:
+        """`params` after checking the declared rules of every field and `Params.validate()`."""
+        check_values(dataclass_specs(type(params)), {f.name: getattr(params, f.name) for f in fields(params)},
+                     owner=cls.name, where=where)
         validate = getattr(params, "validate", None)
         if callable(validate):
             try:
                 validate()
             except ValueError as exc:
-                raise ValueError(f"{loc}{cls.name}: {exc}") from None
+                raise ValueError(f"{where + ': ' if where else ''}{cls.name}: {exc}") from None
         return params
 
     @classmethod
@@ -386,7 +379,8 @@ class Method(abc.ABC):
         return {}
 
     def check(self, observation: Observation, context: Context) -> None:
-        """Raise ObservationError if this method cannot handle the observation (before any work)."""
+        """Raise ObservationError if this method cannot handle the observation, MethodUnavailable if
+        a resource is missing (before any work)."""
         if "normals" in self.needs and observation.normals is None:
             raise ObservationError(
                 f"method {self.name!r} needs oriented normals but the observation has none; "
@@ -397,6 +391,41 @@ class Method(abc.ABC):
         if "truth" in self.needs and context.truth is None:
             raise MethodUnavailable(f"method {self.name!r} is a reference that needs the ground-truth shape")
 
+    def run(self, observation: Observation, context: Context) -> Reconstruction:
+        """`check()`, then `fit()`, then validate what it returned (final: subclasses implement `fit`).
+
+        ObservationError and MethodUnavailable come only from `check()`, before any work (a caller
+        treats them as a refusal, e.g. a skipped cell); raised later by `fit()` they become a
+        RuntimeError, since a refusal after work has started is a bug of the method.
+        """
+        self.check(observation, context)
+        try:
+            reconstruction = self.fit(observation, context)
+        except (ObservationError, MethodUnavailable) as exc:
+            raise RuntimeError(f"method {self.name!r} refused the observation inside fit() "
+                               f"({type(exc).__name__}: {exc}); refusals belong in check()") from exc
+        self._validate_result(reconstruction)
+        return reconstruction
+
+    def _validate_result(self, rec: Any) -> None:
+        """Refuse a fit result that is no Reconstruction, covers no valid surface or has non-scalar diagnostics."""
+        who = f"method {self.name or type(self).__name__!r}"
+        if not isinstance(rec, Reconstruction):
+            raise TypeError(f"{who}: fit() returned {type(rec).__name__}, not a Reconstruction")
+        covers = tuple(getattr(rec, "covers", ()))
+        if not covers:
+            raise ValueError(f"{who}: the reconstruction covers no surface; refuse such an observation "
+                             "in check() instead")
+        bad = [s for s in covers if isinstance(s, bool) or not isinstance(s, (int, np.integer))
+               or not 0 <= s < len(SURFACES)]
+        if bad or len(set(covers)) != len(covers):
+            raise ValueError(f"{who}: covers {covers!r} must list distinct surface indices 0..{len(SURFACES) - 1}")
+        for key, val in rec.diagnostics.items():
+            if not (val is None or isinstance(val, (str, bool, int, float, np.generic))
+                    or (isinstance(val, np.ndarray) and val.ndim == 0)):
+                raise TypeError(f"{who}: diagnostic {key!r} is a {type(val).__name__}, not a scalar; "
+                                "put arrays into reconstruction.artifacts")
+
     @abc.abstractmethod
     def fit(self, observation: Observation, context: Context) -> Reconstruction:
-        """Reconstruct the heart from the observation."""
+        """Reconstruct the heart from the observation (called by `run()` after `check()`)."""

@@ -11,7 +11,7 @@ of each surface's observed points (k nearest neighbours), made consistent by tan
 propagation and turned outward by the divergence-theorem sign (sum of (p - c) . n > 0).
 `Observation.normal_error_deg` is the mean angle between the given and the true normals.
 
-`@constraints(...)` declares each parameter's allowed values (`choices`, `min`, `max`) on the
+`@constraints(name=Rule(...))` declares each parameter's allowed values (`core.params`) on the
 function, so that a suite is checked when it loads, before any shape is built.
 """
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from shapeuq.core.params import Rule, constraints
 from shapeuq.core.registry import scenario
 from shapeuq.core.types import NORMALS_SOURCES, SURFACES, Observation, surface_index
 from shapeuq.datasets.shape import Shape
@@ -26,16 +27,8 @@ from shapeuq.datasets.shape import Shape
 NORMAL_NEIGHBOURS = 12
 
 
-def constraints(**spec: dict):
-    """Attach allowed values to a scenario's parameters: name = {"choices": (...)} (for a list
-    value: each element) or {"min": x, "max": y}; the suite loader reads `fn.constraints`."""
-    def deco(fn):
-        fn.constraints = spec
-        return fn
-    return deco
-
-
-_NOISE = {"sigma": {"min": 0.0}, "normals": {"choices": NORMALS_SOURCES}, "normal_noise_deg": {"min": 0.0}}
+_NOISE = {"sigma": Rule(minimum=0.0), "normals": Rule(choices=NORMALS_SOURCES), "normal_noise_deg": Rule(minimum=0.0)}
+_SURFACES = Rule(choices=(*range(len(SURFACES)), *SURFACES))
 
 
 def allocate(n: int, weights: np.ndarray) -> np.ndarray:
@@ -134,7 +127,7 @@ def _sample_by_area(shape: Shape, rng: np.random.Generator, n: int,
 
 
 @scenario("surface_points")
-@constraints(n={"min": 1}, surfaces={"choices": (*range(len(SURFACES)), *SURFACES)}, **_NOISE)
+@constraints(n=Rule(minimum=1), surfaces=_SURFACES, **_NOISE)
 def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surfaces: list = [0, 1, 2, 3],  # noqa: B006
                    sigma: float = 0.0, normals: str = "none", normal_noise_deg: float = 0.0) -> Observation:
     """n area-uniform points on the chosen surfaces, split over them in proportion to their area."""
@@ -146,7 +139,7 @@ def surface_points(shape: Shape, rng: np.random.Generator, n: int = 200, surface
 
 
 @scenario("lv_only")
-@constraints(n={"min": 1}, **_NOISE)
+@constraints(n=Rule(minimum=1), **_NOISE)
 def lv_only(shape: Shape, rng: np.random.Generator, n: int = 200, sigma: float = 0.0, normals: str = "none",
             normal_noise_deg: float = 0.0) -> Observation:
     """n points on the LV endo- and epicardium only (area-proportional), for cross-chamber inference."""
@@ -164,7 +157,7 @@ def sparsity_cutoff(shape: Shape, level: int) -> float:
 
 
 @scenario("sparsity")
-@constraints(level={"min": 1, "max": 5}, **_NOISE)
+@constraints(level=Rule(minimum=1, maximum=5), **_NOISE)
 def sparsity(shape: Shape, rng: np.random.Generator, level: int = 1, sigma: float = 0.0, normals: str = "none",
              normal_noise_deg: float = 0.0) -> Observation:
     """The paper's partial-data scenario: 20 * level points on the LV endo- and epicardium
@@ -190,7 +183,7 @@ def sparsity(shape: Shape, rng: np.random.Generator, level: int = 1, sigma: floa
 
 
 @scenario("implicit_points")
-@constraints(n={"min": 1}, surfaces={"choices": (*range(len(SURFACES)), *SURFACES)}, sigma={"min": 0.0})
+@constraints(n=Rule(minimum=1), surfaces=_SURFACES, sigma=Rule(minimum=0.0))
 def implicit_points(shape: Shape, rng: np.random.Generator, n: int = 100, surfaces: list = [0, 1, 2, 3],  # noqa: B006
                     sigma: float = 1.0) -> Observation:
     """n area-uniform points on the chosen surfaces whose targets carry the noise instead of the

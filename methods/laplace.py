@@ -19,12 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Observation
 from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
-from shapeuq.methods.deepsdf.posterior import (JointNoisePosterior, TorchPosterior, check_model, prior_factor,
+from shapeuq.methods.deepsdf.posterior import (JointNoisePosterior, TorchPosterior, prior_factor,
                                                zeta2_from_unconstrained, zeta2_to_unconstrained)
-from shapeuq.methods.mcmc_common import LatentPosteriorMethod
+from shapeuq.methods.mcmc_common import LatentParams, LatentPosteriorMethod
 
 WEIGHTS = ("equal", "evidence")
 
@@ -94,41 +95,17 @@ def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray, infer_nois
 
 
 @dataclass(frozen=True)
-class LaplaceParams:
+class LaplaceParams(LatentParams):
     """n_maps Adam MAPs (map_steps, map_lr) from `init` draws ("data" or "prior"); `samples` draws
-    from the mixture; weights "equal" (paper) or "evidence"; the posterior's zeta2 (mm^2; with
-    infer_noise its starting value), prior, sigma and likelihood; n_predictive draws feed the
-    predictive, "latent", "observation" or "misfit" (see `mcmc_common.MCMCParams`)."""
+    from the mixture; weights "equal" (paper) or "evidence"; the posterior and predictive settings
+    of `mcmc_common.LatentParams`."""
 
-    n_maps: int = 20
-    map_steps: int = 300
-    map_lr: float = 0.05
-    init: str = "data"
-    samples: int = 500
-    weights: str = "equal"
-    zeta2: float = 1.0
-    prior: str = "paper"
-    sigma: float | None = None
-    likelihood: str = "mean"
-    infer_noise: bool = False
-    n_predictive: int = 200
-    predictive: str = "latent"
-
-    def validate(self) -> None:
-        from shapeuq.methods.mcmc_common import check_predictive
-
-        if self.n_maps < 1 or self.samples < 1 or self.map_steps < 1 or self.n_predictive < 1:
-            raise ValueError("n_maps, samples, map_steps and n_predictive must be >= 1")
-        if self.init not in CODE_DRAWS:
-            raise ValueError(f"init must be one of {CODE_DRAWS}, got {self.init!r}")
-        if self.weights not in WEIGHTS:
-            raise ValueError(f"weights must be one of {WEIGHTS}, got {self.weights!r}")
-        check_model(self.prior, self.likelihood)
-        if not self.zeta2 > 0:
-            raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
-        if self.infer_noise:
-            zeta2_to_unconstrained(self.zeta2)
-        check_predictive(self.predictive)
+    n_maps: int = param(20, minimum=1)
+    map_steps: int = param(300, minimum=1)
+    map_lr: float = param(0.05, above=0.0)
+    init: str = param("data", choices=CODE_DRAWS)
+    samples: int = param(500, minimum=1)
+    weights: str = param("equal", choices=WEIGHTS)
 
 
 @method("laplace")
@@ -150,7 +127,6 @@ class Laplace(LatentPosteriorMethod):
         from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
         from shapeuq.methods.mcmc_common import draws_reconstruction, misfit_for, split_noise
 
-        self.check(observation, context)
         p = self.params
         atlas = context.atlas
         rng = context.rng(0x1A9)

@@ -14,66 +14,54 @@ from typing import Any
 
 import numpy as np
 
+from shapeuq.core.params import param
 from shapeuq.core.types import Context, Method, Observation
 from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
-from shapeuq.methods.deepsdf.posterior import (PREDICTIVES, JointNoisePosterior, TorchPosterior, check_model,
+from shapeuq.methods.deepsdf.posterior import (PREDICTIVES, JointNoisePosterior, PosteriorParams, TorchPosterior,
                                                zeta2_from_unconstrained, zeta2_to_unconstrained)
 
 INITS = (*CODE_DRAWS, "map")  # chain starts: draws of either prior, or MAPs started at data draws
 
 
 @dataclass(frozen=True)
-class MCMCParams:
-    """The paper's HMC/NUTS settings (initial step 1, dual averaging, diagonal Welford mass matrix,
-    target acceptance 0.8), with chains/warm-up/samples scaled down from the paper's 20 x (100 + 500)
-    so that a cell runs in well under a minute on one core.
+class LatentParams(PosteriorParams):
+    """The posterior (`PosteriorParams`) and predictive settings of the methods that draw latent codes.
 
-    init: chain starting points, "prior" or "data" draws, or "map" (see `initial_points`).
-    zeta2: the noise variance in mm^2 (fixed unless infer_noise; then its initial value).
-    n_predictive: posterior draws (thinned evenly over the pooled chains) used by the predictive.
+    infer_noise: sample zeta^2 jointly (zeta2 is then its initial value, below 10 mm^2).
+    n_predictive: posterior draws (thinned evenly over the pooled draws) used by the predictive.
     predictive: "latent" (the paper: S(x, z) over the draws), "observation" (plus N(0, zeta^2) of
         each draw, the model's posterior predictive) or "misfit" (plus the misfit field fitted on
         validation hearts for this method and setting; see `posterior.PREDICTIVES`, `deepsdf.misfit`).
     """
 
-    chains: int = 4
-    warmup: int = 100
-    samples: int = 100
-    init: str = "data"
-    zeta2: float = 1.0
     infer_noise: bool = False
-    prior: str = "paper"
-    sigma: float | None = None
-    likelihood: str = "mean"
-    target_accept: float = 0.8
-    step_size: float = 1.0
-    n_predictive: int = 200
-    predictive: str = "latent"
-    map_steps: int = 200
-    map_lr: float = 0.05
+    n_predictive: int = param(200, minimum=1)
+    predictive: str = param("latent", choices=PREDICTIVES,
+                            doc="'latent': the paper's S(x, z) over the draws; 'observation': plus the noise "
+                                "N(0, zeta^2); 'misfit': plus the misfit field fitted on validation hearts")
 
     def validate(self) -> None:
-        if self.chains < 1 or self.warmup < 0 or self.samples < 1:
-            raise ValueError("chains and samples must be >= 1 and warmup >= 0")
-        if self.init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
-        check_model(self.prior, self.likelihood)
-        if not self.zeta2 > 0:
-            raise ValueError(f"zeta2 must be positive (mm^2), got {self.zeta2}")
         if self.infer_noise:
             zeta2_to_unconstrained(self.zeta2)
-        if not 0 < self.target_accept < 1:
-            raise ValueError(f"target_accept must lie in (0, 1), got {self.target_accept}")
-        if self.n_predictive < 1:
-            raise ValueError("n_predictive must be >= 1")
-        check_predictive(self.predictive)
 
 
-def check_predictive(predictive: str) -> None:
-    if predictive not in PREDICTIVES:
-        raise ValueError(f"predictive must be one of {PREDICTIVES} ('latent': the paper's S(x, z) over the "
-                         f"draws; 'observation': plus the noise N(0, zeta^2); 'misfit': plus the misfit field "
-                         f"fitted on validation hearts), got {predictive!r}")
+@dataclass(frozen=True)
+class MCMCParams(LatentParams):
+    """The paper's HMC/NUTS settings (initial step 1, dual averaging, diagonal Welford mass matrix,
+    target acceptance 0.8), with chains/warm-up/samples scaled down from the paper's 20 x (100 + 500)
+    so that a cell runs in well under a minute on one core.
+
+    init: chain starting points, "prior" or "data" draws, or "map" (see `initial_points`).
+    """
+
+    chains: int = param(4, minimum=1)
+    warmup: int = param(100, minimum=0)
+    samples: int = param(100, minimum=1)
+    init: str = param("data", choices=INITS)
+    target_accept: float = param(0.8, above=0.0, below=1.0)
+    step_size: float = param(1.0, above=0.0)
+    map_steps: int = param(200, minimum=1)
+    map_lr: float = param(0.05, above=0.0)
 
 
 def misfit_for(method: Method, observation: Observation, context: Context) -> tuple[Any, Observation] | None:
@@ -106,14 +94,14 @@ class HMCParams(MCMCParams):
     its start (measured: bulk ESS of 16 of 1600 draws in some directions); pi/2 is a quarter period.
     """
 
-    trajectory_length: float = math.pi / 2
+    trajectory_length: float = param(math.pi / 2, above=0.0)
 
 
 @dataclass(frozen=True)
 class NUTSParams(MCMCParams):
     """NUTS with multinomial sampling; trees of at most 2^max_tree_depth - 1 leapfrog steps."""
 
-    max_tree_depth: int = 10
+    max_tree_depth: int = param(10, minimum=1)
 
 
 @dataclass
@@ -215,7 +203,6 @@ class SampledLatentMethod(LatentPosteriorMethod):
         """Run the chains from `init` (chains, P) and return their draws and diagnostics."""
 
     def fit(self, observation: Observation, context: Context):
-        self.check(observation, context)
         p = self.params
         posterior = TorchPosterior(context.atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma,
                                    likelihood=p.likelihood)

@@ -22,6 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
 from shapeuq.methods.mcmc_common import HMCParams, NUTSParams, SampledLatentMethod, SamplerResult
 
@@ -205,14 +206,14 @@ def _chain_programs(kernel: Any, warmup: int, samples: int, chains: int, chain_m
 class NumPyroHMCParams(HMCParams):
     """HMC settings (see `MCMCParams`) plus NumPyro's chain_method."""
 
-    chain_method: str = "sequential"
+    chain_method: str = param("sequential", choices=CHAIN_METHODS)
 
 
 @dataclass(frozen=True)
 class NumPyroNUTSParams(NUTSParams):
     """NUTS settings (see `MCMCParams`) plus NumPyro's chain_method."""
 
-    chain_method: str = "sequential"
+    chain_method: str = param("sequential", choices=CHAIN_METHODS)
 
 
 @dataclass(frozen=True)
@@ -220,14 +221,9 @@ class WarmNUTSParams(NUTSParams):
     """Warm-started NUTS: chains start at MAPs, the Laplace covariance at the best MAP is the dense
     inverse mass matrix (not adapted), only the step size adapts during a short warm-up."""
 
-    init: str = "map"
+    init: str = param("map", choices=("map",), doc="the warm-started sampler starts at MAPs")
     warmup: int = 50  # NumPyro's windowed step-size adaptation is unreliable below ~50 steps
-    chain_method: str = "sequential"
-
-    def validate(self) -> None:
-        super().validate()
-        if self.init != "map":
-            raise ValueError("the warm-started sampler starts at MAPs: init must be 'map'")
+    chain_method: str = param("sequential", choices=CHAIN_METHODS)
 
 
 class _NumPyroMethod(SampledLatentMethod):

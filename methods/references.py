@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
 from shapeuq.core.types import SURFACES, Context, Method, Observation, Predictive, Reconstruction
 
@@ -29,14 +30,8 @@ from shapeuq.core.types import SURFACES, Context, Method, Observation, Predictiv
 class ReferenceParams:
     """sigma_mm: the stated predictive noise (mm); n_samples: samples per query point."""
 
-    sigma_mm: float = 0.5
-    n_samples: int = 500
-
-    def validate(self) -> None:
-        if not self.sigma_mm > 0:
-            raise ValueError(f"sigma_mm must be > 0, got {self.sigma_mm}")
-        if self.n_samples < 2:
-            raise ValueError(f"n_samples must be >= 2, got {self.n_samples}")
+    sigma_mm: float = param(0.5, above=0.0)
+    n_samples: int = param(500, minimum=2)
 
 
 def _query_rng(seed_word: int, points: np.ndarray, surface: int) -> np.random.Generator:
@@ -83,7 +78,6 @@ class _Reference(Method):
     std_factor = 1.0
 
     def fit(self, observation: Observation, context: Context) -> Reconstruction:
-        self.check(observation, context)
         seed_word = int(context.rng().integers(2**63))
         return ReferenceReconstruction(context.truth, self.params.sigma_mm, self.std_factor,
                                        self.params.n_samples, seed_word)
@@ -115,11 +109,7 @@ class Overconfident(_Reference):
 class ErrorOracleParams:
     """sigma_mm: the std of the mean's error (mm)."""
 
-    sigma_mm: float = 0.5
-
-    def validate(self) -> None:
-        if not self.sigma_mm > 0:
-            raise ValueError(f"sigma_mm must be > 0, got {self.sigma_mm}")
+    sigma_mm: float = param(0.5, above=0.0)
 
 
 class ErrorOracleReconstruction(Reconstruction):
@@ -159,6 +149,5 @@ class ErrorOracle(Method):
     version = "1"
 
     def fit(self, observation: Observation, context: Context) -> Reconstruction:
-        self.check(observation, context)
         seed_word = int(context.rng().integers(2**63))
         return ErrorOracleReconstruction(context.truth, self.params.sigma_mm, seed_word)

@@ -119,7 +119,7 @@ def spsr_nodes(shape, observation, reconstruction, *, grid: int = 32, max_points
 
     if observation.normals is None:
         raise ObservationError("SPSR's nodes need oriented normals; this observation has none")
-    ref = SPSR(SPSR.make_params({"grid": grid})).fit(observation, Context(seed=seed))
+    ref = SPSR(SPSR.make_params({"grid": grid})).run(observation, Context(seed=seed))
     surfaces = sorted(set(ref.covers) & set(reconstruction.covers))
     if not surfaces:
         raise ObservationError("the method and SPSR cover no common surface")

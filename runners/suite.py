@@ -13,8 +13,9 @@ A cell is (experiment, method + params, shape, scenario + params, repetition); i
 sha256 over the canonical JSON of its definition: all of that, the seed, the method's code
 version, the dataset's version, the metric functions with their options (defaults filled in),
 and the atlas name with the sha256 of its checkpoint file, so that changing any of them
-recomputes the cell instead of reusing an old row. Scenario parameters are checked against
-the function's signature and its declared `constraints` (see datasets/scenarios.py).
+recomputes the cell instead of reusing an old row. Method and scenario parameters are checked by
+the one coercer of `core.params` (a method's declared `Params`, a scenario's keyword defaults and
+its `@constraints`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core import registry as core
+from shapeuq.core.params import ParamError, coerce, function_specs
 from shapeuq.runners import registry as discovery
 
 if sys.version_info >= (3, 11):
@@ -221,59 +223,16 @@ class _Checker:
         return val
 
 
-def _scenario_params(fn: Any, values: dict, check: _Checker, where: str) -> dict[str, Any]:
-    """Validate scenario keywords against its signature; return all parameters with defaults filled in."""
-    sig = inspect.signature(fn)
-    params = list(sig.parameters.values())[2:]  # (shape, rng, **params)
-    defaults = {p.name: p.default for p in params
-                if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
-    unknown = sorted(set(values) - set(defaults))
-    if unknown:
-        raise check.fail(where, f"unknown parameter(s) {', '.join(unknown)}; allowed: {', '.join(defaults) or '(none)'}")
-    out = {}
-    for name, default in defaults.items():
-        if name not in values:
-            if default is inspect.Parameter.empty:
-                raise check.fail(where, f"parameter {name!r} is required")
-            out[name] = default
-            continue
-        val = values[name]
-        if default is not inspect.Parameter.empty and default is not None and val is not None:
-            if isinstance(default, bool) != isinstance(val, bool):
-                raise check.fail(f"{where}.{name}", f"must be true or false like its default, got {val!r}")
-            if isinstance(default, (int, float)) and not isinstance(default, bool):
-                if not isinstance(val, (int, float)) or isinstance(val, bool):
-                    raise check.fail(f"{where}.{name}", f"must be a number, got {val!r}")
-                if isinstance(default, float):
-                    val = float(val)
-            elif isinstance(default, str) and not isinstance(val, str):
-                raise check.fail(f"{where}.{name}", f"must be a string, got {val!r}")
-            elif isinstance(default, (tuple, list)) and not isinstance(val, (tuple, list)):
-                raise check.fail(f"{where}.{name}", f"must be a list, got {val!r}")
-        out[name] = val
-    for name, rule in getattr(fn, "constraints", {}).items():
-        if name in values and out.get(name) is not None:
-            _check_constraint(out[name], rule, check, f"{where}.{name}")
+def _scenario_params(name: str, values: dict, check: _Checker, where: str) -> dict[str, Any]:
+    """A scenario's parameters checked by `core.params.coerce` (its keyword defaults, typed, with its
+    `@constraints`), defaults filled in, as canonical JSON values."""
+    fn = core.SCENARIOS.get(name)
+    try:
+        out = coerce(function_specs(fn, skip=2), values, owner=name, kind="scenario",  # (shape, rng, **params)
+                     where=f"{check.path}: {where}")
+    except ParamError as exc:
+        raise SuiteError(str(exc)) from None
     return json.loads(canonical_json(out))
-
-
-def _check_constraint(val: Any, rule: dict, check: _Checker, where: str) -> None:
-    """Refuse a scenario parameter outside its declared `choices` or `min`/`max` bounds."""
-    if "choices" in rule:
-        allowed = tuple(rule["choices"])
-        items = val if isinstance(val, (list, tuple)) else [val]
-        bad = [v for v in items if isinstance(v, bool) or v not in allowed]
-        if bad:
-            raise check.fail(where, f"{bad[0]!r} is not allowed; allowed: {', '.join(map(str, allowed))}")
-    lo, hi = rule.get("min"), rule.get("max")
-    if lo is None and hi is None:
-        return
-    if isinstance(val, bool) or not isinstance(val, (int, float)):
-        raise check.fail(where, f"must be a number, got {val!r}")
-    if (lo is not None and val < lo) or (hi is not None and val > hi):
-        bounds = " and ".join(s for s in (f">= {lo}" if lo is not None else "",
-                                          f"<= {hi}" if hi is not None else "") if s)
-        raise check.fail(where, f"must be {bounds}, got {val!r}")
 
 
 _DIGESTS: dict[tuple, str] = {}
@@ -407,9 +366,8 @@ def _method_and_scenario_variants(exp_name: str, table: dict, timeout_s: float, 
             methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params))), m_timeout))
     scenarios: list[ScenarioVariant] = []
     for entry, ewhere, sname in _entries(table, "scenarios", core.SCENARIOS, check, where):
-        fn = core.SCENARIOS.get(sname)
         for label, values in _variants(entry, "scenarios", check, ewhere):
-            scenarios.append((sname, label, _scenario_params(fn, values, check, f"{ewhere}.params")))
+            scenarios.append((sname, label, _scenario_params(sname, values, check, f"{ewhere}.params")))
     for kind, items in (("method", methods), ("scenario", scenarios)):
         if not items:
             raise check.fail(where, f"lists no {kind}s; add [[experiments.{exp_name}.{kind}s]] entries")
@@ -420,12 +378,22 @@ def _method_and_scenario_variants(exp_name: str, table: dict, timeout_s: float, 
     return methods, scenarios
 
 
-def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker, *, path: Path, suite: str,
-                      seed: int, atlas: str, atlas_sha256: str) -> list[Cell]:
-    """Validate one `[experiments.<name>]` table and expand it into its cells (methods x scenarios
-    x shapes x repetitions, in that order)."""
-    cells: list[Cell] = []
-    where = f"[experiments.{exp_name}]"
+@dataclass(frozen=True)
+class _ExperimentSettings:
+    """What an `[experiments.<name>]` table fixes for all its cells, validated."""
+
+    metric_names: tuple[str, ...]
+    metric_options: dict[str, dict]
+    timeout_s: float
+    repetitions: int
+    dataset: str
+    dataset_version: str
+    shapes: list[str]
+
+
+def _experiment_settings(exp_name: str, table: Any, defaults: dict, check: _Checker, where: str) -> _ExperimentSettings:
+    """Validate an experiment table's keys, its metric functions with their options, and its dataset,
+    shapes, timeout and repetitions (the table's own or the suite's `[defaults]`)."""
     check.keys(table, EXPERIMENT_KEYS, where)
     check.name(exp_name, core.EXPERIMENTS, where)
     experiment = core.EXPERIMENTS.get(exp_name)
@@ -442,13 +410,21 @@ def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker
     reps = check.integer(merged.get("repetitions", 1), f"{where}.repetitions", 1)
     ds_name = check.name(merged["dataset"], core.DATASETS, f"{where}.dataset")
     dataset = core.DATASETS.get(ds_name)
-    ds_version = str(getattr(dataset, "version", "unversioned"))
     shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
+    return _ExperimentSettings(tuple(metric_names), options, timeout_s, reps, ds_name,
+                               str(getattr(dataset, "version", "unversioned")), shapes)
 
-    methods, scenarios = _method_and_scenario_variants(exp_name, table, timeout_s, check, where, path)
 
-    base_modules = [discovery.origin("experiments", exp_name), discovery.origin("datasets", ds_name)]
-    base_modules += [discovery.origin("metrics", m) for m in metric_names]
+def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker, *, path: Path, suite: str,
+                      seed: int, atlas: str, atlas_sha256: str) -> list[Cell]:
+    """Validate one `[experiments.<name>]` table and expand it into its cells (methods x scenarios
+    x shapes x repetitions, in that order)."""
+    where = f"[experiments.{exp_name}]"
+    settings = _experiment_settings(exp_name, table, defaults, check, where)
+    methods, scenarios = _method_and_scenario_variants(exp_name, table, settings.timeout_s, check, where, path)
+    base_modules = [discovery.origin("experiments", exp_name), discovery.origin("datasets", settings.dataset)]
+    base_modules += [discovery.origin("metrics", m) for m in settings.metric_names]
+    cells: list[Cell] = []
     for mname, mlabel, mparams, m_timeout in methods:
         cls = core.METHODS.get(mname)
         unavailable = discovery.method_unavailable(mname)
@@ -456,17 +432,17 @@ def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker
         for sname, slabel, sparams in scenarios:
             modules = tuple(dict.fromkeys(
                 base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]))
-            for shape in shapes:
-                for rep in range(reps):
+            for shape in settings.shapes:
+                for rep in range(settings.repetitions):
                     cells.append(Cell(
                         suite=suite, experiment=exp_name, method=mname, method_label=mlabel,
-                        params=mparams, method_version=str(cls.version), dataset=ds_name,
+                        params=mparams, method_version=str(cls.version), dataset=settings.dataset,
                         shape=shape, scenario=sname, scenario_label=slabel,
                         scenario_params=sparams, repetition=rep, seed=seed, atlas=atlas,
-                        timeout_s=m_timeout, metrics=tuple(metric_names),
-                        metric_options=options, modules=modules, reference=bool(cls.reference),
+                        timeout_s=m_timeout, metrics=settings.metric_names,
+                        metric_options=settings.metric_options, modules=modules, reference=bool(cls.reference),
                         unavailable=unavailable, atlas_sha256=atlas_sha256,
-                        dataset_version=ds_version, inputs=inputs,
+                        dataset_version=settings.dataset_version, inputs=inputs,
                     ).with_key())
     return cells
 

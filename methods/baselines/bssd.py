@@ -36,12 +36,12 @@ import scipy.fft
 import scipy.linalg
 import scipy.sparse as sp
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
-from shapeuq.core.types import Context, Method, Observation
 
 from .grid import (
-    Grid, GridReconstruction, _cells, check_grid_params, dct_matrix, dct_solve, fit_grid,
-    neumann_eigenvalues, reconstruct_surfaces, trilinear_matrix,
+    Grid, GridBaseline, GridParams, _cells, dct_matrix, dct_solve, fit_grid, in_distance_units, neumann_eigenvalues,
+    trilinear_matrix,
 )
 
 
@@ -195,7 +195,7 @@ def bssd_dense(points: np.ndarray, normals: np.ndarray, grid: Grid, *, point_sig
 
 
 @method("bssd")
-class BSSD(Method):
+class BSSD(GridBaseline):
     """Bayesian smooth signed distance (Pujol & Chica 2025) on a regular grid, each surface separately.
 
     Needs oriented normals (no atlas). Returns the Gaussian posterior of an SDF-like implicit (mm)
@@ -213,45 +213,27 @@ class BSSD(Method):
     """
 
     @dataclass(frozen=True)
-    class Params:
-        grid: int = 64
-        margin: float = 0.2
-        point_sigma: float = 0.5
-        normal_sigma: float = 0.1
-        tangent_sigma: float = 0.3
-        smoothness: float = 60.0
-        prior_scale: float = 1.0
-        units: str = "implicit"
+    class Params(GridParams):
+        point_sigma: float = param(0.5, above=0.0)
+        normal_sigma: float = param(0.1, above=0.0)
+        tangent_sigma: float = param(0.3, above=0.0)
+        smoothness: float = param(60.0, above=0.0)
+        prior_scale: float = param(1.0, above=0.0)
 
-        def validate(self) -> None:
-            check_grid_params(self.grid, self.margin, self.units)
-            for name in ("point_sigma", "normal_sigma", "tangent_sigma", "smoothness", "prior_scale"):
-                if not getattr(self, name) > 0:
-                    raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-
-    needs = frozenset({"normals"})
     version = "2"
 
-    def fit(self, observation: Observation, context: Context) -> GridReconstruction:
-        self.check(observation, context)
+    def solve(self, pts: np.ndarray, nrm: np.ndarray, workers: int):
         prm = self.params
-        prm.validate()
-
-        def solve(pts: np.ndarray, nrm: np.ndarray):
-            extent = float(np.ptp(pts, axis=0).max())
-            grid = fit_grid(pts, prm.grid, prm.margin)
-            fld = bssd(pts, nrm, grid, point_sigma=prm.point_sigma, normal_sigma=prm.normal_sigma,
-                       tangent_sigma=prm.tangent_sigma, smoothness=prm.smoothness / extent,
-                       prior_std=prm.prior_scale * extent, workers=max(1, context.threads))
-            return grid, fld.mean, np.sqrt(fld.var)
-
-        return reconstruct_surfaces(observation, solve, units=prm.units)
+        extent = float(np.ptp(pts, axis=0).max())
+        grid = fit_grid(pts, prm.grid, prm.margin)
+        fld = bssd(pts, nrm, grid, point_sigma=prm.point_sigma, normal_sigma=prm.normal_sigma,
+                   tangent_sigma=prm.tangent_sigma, smoothness=prm.smoothness / extent,
+                   prior_std=prm.prior_scale * extent, workers=workers)
+        return grid, fld.mean, np.sqrt(fld.var)
 
 
 @method("bssd-dist")
 class BSSDDistance(BSSD):
     """BSSD scored in distance units: mean and std divided by |grad mean| (mm)."""
 
-    @dataclass(frozen=True)
-    class Params(BSSD.Params):
-        units: str = "distance"
+    Params = in_distance_units(BSSD.Params)

@@ -34,10 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
-from shapeuq.core.types import SURFACES, Context, Method, Observation, Predictive, Reconstruction
+from shapeuq.core.types import SURFACES, Context, Observation, Predictive, Reconstruction
 
-from .grid import Grid, claimed_surface, fit_grid, marching_cubes, oriented_surfaces
+from .grid import Grid, MeshGridParams, SurfaceBaseline, claimed_surface, fit_each_surface, fit_grid, marching_cubes
 from .spsr import exponential_sum
 
 
@@ -206,7 +207,7 @@ class GeoSPSRReconstruction(Reconstruction):
 
 
 @method("geospsr")
-class GeoSPSR(Method):
+class GeoSPSR(SurfaceBaseline):
     """GeoSPSR (Holalkere, Bindel, Sellán & Terenin, ICML 2025, "Stochastic Poisson Surface
     Reconstruction with One Solve using Geometric Gaussian Processes"): one P x P solve per surface.
 
@@ -220,43 +221,18 @@ class GeoSPSR(Method):
     """
 
     @dataclass(frozen=True)
-    class Params:
-        modes: int = 24
-        lengthscale: float = 0.02
-        variance: float = 1.0
-        sigma_n: float = 0.1
-        fill: float = 0.5
-        grid: int = 64
-        margin: float = 0.2
+    class Params(MeshGridParams):
+        modes: int = param(24, minimum=1, doc="Fourier modes per axis")
+        lengthscale: float = param(0.02, above=0.0)
+        variance: float = param(1.0, above=0.0)
+        sigma_n: float = param(0.1, above=0.0)
+        fill: float = param(0.5, above=0.0, maximum=0.9, doc="the fraction of the torus the points span")
 
-        def validate(self) -> None:
-            if self.modes < 1:
-                raise ValueError(f"modes must be >= 1 (Fourier modes per axis), got {self.modes}")
-            for name in ("lengthscale", "variance", "sigma_n"):
-                if not getattr(self, name) > 0:
-                    raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-            if not 0 < self.fill <= 0.9:
-                raise ValueError(f"fill must lie in (0, 0.9] (the fraction of the torus the points span), "
-                                 f"got {self.fill}")
-            if self.grid < 8 or not self.margin > 0:
-                raise ValueError("grid must be at least 8 nodes per axis and margin > 0")
-
-    needs = frozenset({"normals"})
     version = "1"
 
     def fit(self, observation: Observation, context: Context) -> GeoSPSRReconstruction:
-        import time
-
-        self.check(observation, context)
         prm = self.params
-        prm.validate()
         gp = TorusGP.make(prm.modes, prm.lengthscale, prm.variance)
-        surfaces, diag = {}, {}
-        observed, skipped = oriented_surfaces(observation)
-        for s, pts, unit_normals in observed:
-            t0 = time.perf_counter()
-            surfaces[s] = fit_surface(gp, pts, unit_normals, sigma_n=prm.sigma_n, fill=prm.fill)
-            diag[f"fit_s_{SURFACES[s]}"] = time.perf_counter() - t0
-        if skipped:
-            diag["not_covered_few_points"] = ",".join(skipped)
+        surfaces, diag = fit_each_surface(
+            observation, lambda pts, nrm: fit_surface(gp, pts, nrm, sigma_n=prm.sigma_n, fill=prm.fill))
         return GeoSPSRReconstruction(gp, surfaces, prm.grid, prm.margin, diagnostics=diag)

@@ -5,20 +5,25 @@ Fields live on the nodes of a uniform grid, stored as (nx, ny, nz) arrays with a
 This module holds what both baselines need: fitting a grid to points with a margin, trilinear
 interpolation (values and gradients, as sparse matrices), the Neumann grid Laplacian
 `L = G^T G` of forward differences and its exact solver by the orthonormal DCT-II, marching
-cubes of the mean with the rule of which components the data supports (`claimed_surface`), and
-`GridReconstruction`, the Reconstruction of per-surface mean/std fields.
+cubes of the mean with the rule of which components the data supports (`claimed_surface`),
+`GridReconstruction`, the Reconstruction of per-surface mean/std fields, and what the baselines
+share as methods (their parameters, the per-surface fit loop and its diagnostics).
 """
 
 from __future__ import annotations
 
+import abc
+import dataclasses
 import time
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 import scipy.fft
 import scipy.sparse as sp
 
-from shapeuq.core.types import SURFACES, Predictive, Reconstruction
+from shapeuq.core.params import param
+from shapeuq.core.types import SURFACES, Context, Method, Observation, ObservationError, Predictive, Reconstruction
 
 UNITS = ("implicit", "distance")
 
@@ -328,35 +333,86 @@ def oriented_surfaces(observation) -> tuple[list[tuple[int, np.ndarray, np.ndarr
     return out, skipped
 
 
-def check_grid_params(grid: int, margin: float, units: str) -> None:
-    """Shared validation of the grid baselines' parameters (clear messages for suite files)."""
-    if grid < 8:
-        raise ValueError(f"grid must be at least 8 nodes per axis, got {grid}")
-    if not margin > 0:
-        raise ValueError(f"margin must be > 0 (a fraction of the point cloud's extent), got {margin}")
-    if units not in UNITS:
-        raise ValueError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
+def fit_each_surface(observation, fit: Callable[[np.ndarray, np.ndarray], Any]) -> tuple[dict[int, Any], dict]:
+    """Run `fit(points, unit_normals)` on each observed surface with at least MIN_POINTS points.
+
+    Returns (result per surface, diagnostics): the fit time per surface (`fit_s_<surface>`) and the
+    surfaces not covered for too few points (`not_covered_few_points`).
+    """
+    results: dict[int, Any] = {}
+    diag: dict[str, float | str] = {}
+    surfaces, skipped = oriented_surfaces(observation)
+    for s, pts, unit_normals in surfaces:
+        t0 = time.perf_counter()
+        results[s] = fit(pts, unit_normals)
+        diag[f"fit_s_{SURFACES[s]}"] = time.perf_counter() - t0
+    if skipped:
+        diag["not_covered_few_points"] = ",".join(skipped)
+    return results, diag
 
 
 def reconstruct_surfaces(observation, solve, *, units: str) -> GridReconstruction:
     """Run `solve(points, unit_normals) -> (grid, mean, std)` on each observed surface separately.
 
     Surfaces with fewer than MIN_POINTS points are not covered (listed in `diagnostics`).
-    Diagnostics: per-surface fit time and mean |grad mean| at the input points, and their means.
+    Diagnostics: per-surface fit time, grid spacing and mean |grad mean| at the input points, and their mean.
     """
-    fields: dict[int, SurfaceField] = {}
-    diag: dict[str, float | str] = {}
-    surfaces, skipped = oriented_surfaces(observation)
-    for s, pts, unit_normals in surfaces:
-        t0 = time.perf_counter()
-        grid, mean, std = solve(pts, unit_normals)
-        fields[s] = SurfaceField(grid=grid, mean=mean, std=std, points=pts)
+    solved, diag = fit_each_surface(observation, lambda pts, nrm: (pts, *solve(pts, nrm)))
+    fields = {s: SurfaceField(grid=grid, mean=mean, std=std, points=pts)
+              for s, (pts, grid, mean, std) in solved.items()}
+    for s, fld in fields.items():
         name = SURFACES[s]
-        diag[f"fit_s_{name}"] = time.perf_counter() - t0
-        diag[f"grad_norm_{name}"] = float(np.mean(np.linalg.norm(interpolate_gradient(grid, mean, pts), axis=1)))
-        diag[f"grid_h_mm_{name}"] = grid.h
+        grad = np.linalg.norm(interpolate_gradient(fld.grid, fld.mean, fld.points), axis=1)
+        diag[f"grad_norm_{name}"] = float(np.mean(grad))
+        diag[f"grid_h_mm_{name}"] = fld.grid.h
     if fields:
         diag["grad_norm_mean"] = float(np.mean([diag[f"grad_norm_{SURFACES[s]}"] for s in fields]))
-    if skipped:
-        diag["not_covered_few_points"] = ",".join(skipped)
     return GridReconstruction(fields, units=units, diagnostics=diag)
+
+
+@dataclass(frozen=True)
+class MeshGridParams:
+    """The grid a surface is meshed on: `grid`^3 nodes around its points, `margin` x their extent per side."""
+
+    grid: int = param(64, minimum=8, doc="nodes per axis")
+    margin: float = param(0.2, above=0.0, doc="a fraction of the point cloud's extent")
+
+
+@dataclass(frozen=True)
+class GridParams(MeshGridParams):
+    """The grid baselines' shared parameters: the grid and the units their predictive reads in."""
+
+    units: str = param("implicit", choices=UNITS)
+
+
+def in_distance_units(params: type) -> type:
+    """`params` with `units` defaulting to "distance": the Params of the `-dist` variants."""
+    variant = dataclasses.make_dataclass("Params", [("units", str, "distance")], bases=(params,), frozen=True)
+    variant.__module__ = params.__module__
+    return variant
+
+
+class SurfaceBaseline(Method):
+    """Base of the baselines that reconstruct each observed surface from its own oriented points
+    (SPSR, BSSD, GeoSPSR): they need normals and at least MIN_POINTS points on some surface."""
+
+    needs = frozenset({"normals"})
+
+    def check(self, observation: Observation, context: Context) -> None:
+        super().check(observation, context)
+        if not any(observation.on(s).sum() >= MIN_POINTS for s in observation.surfaces_present):
+            raise ObservationError(f"method {self.name!r} reconstructs a surface from at least {MIN_POINTS} "
+                                   "of its points; no surface has that many: give more points")
+
+
+class GridBaseline(SurfaceBaseline):
+    """SPSR and BSSD: `solve` fits one surface's fields on a grid; `fit` runs it on every surface."""
+
+    @abc.abstractmethod
+    def solve(self, points: np.ndarray, unit_normals: np.ndarray, workers: int) -> tuple[Grid, np.ndarray, np.ndarray]:
+        """(grid, mean, std) node fields of one surface's implicit from its points (mm) and unit normals."""
+
+    def fit(self, observation: Observation, context: Context) -> GridReconstruction:
+        workers = max(1, context.threads)
+        return reconstruct_surfaces(observation, lambda pts, nrm: self.solve(pts, nrm, workers),
+                                    units=self.params.units)

@@ -31,12 +31,12 @@ import numpy as np
 import scipy.fft
 from scipy.ndimage import gaussian_filter
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
-from shapeuq.core.types import Context, Method, Observation
 
 from .grid import (
-    Grid, GridReconstruction, check_grid_params, dct_matrix, dct_solve, difference_matrix, fit_grid,
-    forward_difference_adjoint, neumann_eigenvalues, neumann_eigenvalues_1d, reconstruct_surfaces, trilinear_matrix,
+    Grid, GridBaseline, GridParams, dct_matrix, dct_solve, difference_matrix, fit_grid, forward_difference_adjoint,
+    in_distance_units, neumann_eigenvalues, neumann_eigenvalues_1d, trilinear_matrix,
 )
 
 EPS = 1e-6  # the reference's regulariser of the Laplacian's constant null space
@@ -224,7 +224,7 @@ def _variance_scalable(grid: Grid, k2, dinv: np.ndarray, sigma: float, lam: np.n
 
 
 @method("spsr")
-class SPSR(Method):
+class SPSR(GridBaseline):
     """Stochastic Poisson surface reconstruction (Sellán & Jacobson 2022), each surface separately.
 
     Needs oriented normals (no atlas). Returns Gaussian mean/std fields of the SPSR implicit on a
@@ -239,46 +239,26 @@ class SPSR(Method):
     """
 
     @dataclass(frozen=True)
-    class Params:
-        grid: int = 64
-        margin: float = 0.2
-        sigma: float = 0.05
-        sigma_n: float = 0.0
-        variance: str = "scalable"
-        units: str = "implicit"
+    class Params(GridParams):
+        sigma: float = param(0.05, above=0.0, doc="the GP's global std")
+        sigma_n: float = param(0.0, minimum=0.0, doc="the normals' noise std")
+        variance: str = param("scalable", choices=("scalable", "exact"))
 
-        def validate(self) -> None:
-            check_grid_params(self.grid, self.margin, self.units)
-            if self.variance not in ("scalable", "exact"):
-                raise ValueError(f"variance must be 'scalable' or 'exact', got {self.variance!r}")
-            if not self.sigma > 0 or self.sigma_n < 0:
-                raise ValueError("sigma must be > 0 and sigma_n >= 0")
-
-    needs = frozenset({"normals"})
     version = "2"
 
-    def fit(self, observation: Observation, context: Context) -> GridReconstruction:
-        self.check(observation, context)
+    def solve(self, pts: np.ndarray, nrm: np.ndarray, workers: int):
         prm = self.params
-        prm.validate()
-
-        def solve(pts: np.ndarray, nrm: np.ndarray):
-            centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-            extent = float(np.ptp(pts, axis=0).max())
-            unit = fit_grid((pts - centre) / extent, prm.grid, prm.margin)
-            fld = spsr((pts - centre) / extent, nrm, unit, sigma=prm.sigma, sigma_n=prm.sigma_n,
-                       variance=prm.variance, workers=max(1, context.threads))
-            grid_mm = Grid(corner=tuple(np.asarray(unit.corner) * extent + centre), h=unit.h * extent,
-                           shape=unit.shape)
-            return grid_mm, fld.mean, np.sqrt(fld.var)
-
-        return reconstruct_surfaces(observation, solve, units=prm.units)
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        extent = float(np.ptp(pts, axis=0).max())
+        unit = fit_grid((pts - centre) / extent, prm.grid, prm.margin)
+        fld = spsr((pts - centre) / extent, nrm, unit, sigma=prm.sigma, sigma_n=prm.sigma_n,
+                   variance=prm.variance, workers=workers)
+        grid_mm = Grid(corner=tuple(np.asarray(unit.corner) * extent + centre), h=unit.h * extent, shape=unit.shape)
+        return grid_mm, fld.mean, np.sqrt(fld.var)
 
 
 @method("spsr-dist")
 class SPSRDistance(SPSR):
     """SPSR scored in distance units: mean and std divided by |grad mean| (mm)."""
 
-    @dataclass(frozen=True)
-    class Params(SPSR.Params):
-        units: str = "distance"
+    Params = in_distance_units(SPSR.Params)

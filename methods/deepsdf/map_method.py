@@ -14,9 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from shapeuq.core.params import param
 from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Method, Observation, ObservationError
-from shapeuq.methods.deepsdf.posterior import check_model
+from shapeuq.methods.deepsdf.posterior import PosteriorParams
 from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
 
 # where starting codes are drawn: the data prior or the posterior's own prior
@@ -65,29 +66,12 @@ class DeepSDFMAP(Method):
     """
 
     @dataclass(frozen=True)
-    class Params:
-        n_inits: int = 8
-        steps: int = 300
-        lr: float = 0.01
-        zeta2: float = 1.0
-        prior: str = "paper"
-        sigma: float | None = None
-        likelihood: str = "mean"
-        init: str = "data"
-        mesh_resolution: int = 128
-
-        def validate(self) -> None:
-            if self.n_inits < 1 or self.steps < 1:
-                raise ValueError("n_inits and steps must be at least 1")
-            if not self.lr > 0 or not self.zeta2 > 0:
-                raise ValueError("lr and zeta2 must be positive")
-            if self.sigma is not None and not self.sigma > 0:
-                raise ValueError("sigma must be positive (or omitted for the training sigma)")
-            check_model(self.prior, self.likelihood)
-            if self.init not in CODE_DRAWS:
-                raise ValueError(f"init must be one of {CODE_DRAWS}, got {self.init!r}")
-            if self.mesh_resolution < 8:
-                raise ValueError("mesh_resolution must be at least 8")
+    class Params(PosteriorParams):
+        n_inits: int = param(8, minimum=1)
+        steps: int = param(300, minimum=1)
+        lr: float = param(0.01, above=0.0)
+        init: str = param("data", choices=CODE_DRAWS)
+        mesh_resolution: int = param(128, minimum=8)
 
     needs = frozenset({"atlas"})
     requires = ("torch",)
@@ -101,7 +85,6 @@ class DeepSDFMAP(Method):
     def fit(self, observation: Observation, context: Context) -> LatentReconstruction:
         from shapeuq.methods.deepsdf.posterior import TorchPosterior
 
-        self.check(observation, context)
         p = self.params
         atlas = context.atlas
         t0 = time.perf_counter()

@@ -20,10 +20,12 @@ residual (the noise variance in mm^2); with "mean" it is broad (one effective ob
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
+from shapeuq.core.params import param
 from shapeuq.core.types import Observation
 
 LIKELIHOODS = ("mean", "sum")
@@ -36,8 +38,19 @@ PREDICTIVES = ("latent", "observation", "misfit")
 ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2
 
 
+@dataclass(frozen=True)
+class PosteriorParams:
+    """The posterior's settings, shared by every DeepSDF method's Params: the noise variance zeta2
+    (mm^2), the prior ("paper" | "data") with its sigma (None: the training sigma) and the likelihood."""
+
+    zeta2: float = param(1.0, above=0.0, doc="the noise variance in mm^2")
+    prior: str = param("paper", choices=PRIORS)
+    sigma: float | None = param(None, above=0.0, doc="omit it for the training sigma")
+    likelihood: str = param("mean", choices=LIKELIHOODS)
+
+
 def check_model(prior: str, likelihood: str) -> None:
-    """The one check of the posterior's choices (every DeepSDF method's params call it)."""
+    """Check a posterior's choices where it is built (Params declare the same choices)."""
     if likelihood not in LIKELIHOODS:
         raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
     if prior not in PRIORS:

@@ -42,7 +42,7 @@ def test_prior_variance_is_the_diagonal_of_the_inverse_prior():
 def sphere_fit():
     mesh = trimesh.creation.icosphere(subdivisions=4, radius=30.0)
     pts, face = trimesh.sample.sample_surface(mesh, 300, seed=1)
-    rec = BSSD(BSSD.make_params({"grid": 24})).fit(_obs(np.asarray(pts), mesh.face_normals[face]), Context())
+    rec = BSSD(BSSD.make_params({"grid": 24})).run(_obs(np.asarray(pts), mesh.face_normals[face]), Context())
     return mesh, rec
 
 
@@ -76,13 +76,13 @@ def test_more_noise_gives_more_variance(sphere_cloud):
 
 
 def test_covers_observed_surfaces_refuses_missing_normals(sphere_obs):
-    rec = BSSDDistance(BSSDDistance.make_params({"grid": 12})).fit(sphere_obs, Context())
+    rec = BSSDDistance(BSSDDistance.make_params({"grid": 12})).run(sphere_obs, Context())
     assert rec.covers == (0, 1) and rec.units == "distance"
     with pytest.raises(ObservationError, match="does not cover"):
         rec.mesh("rv_epi")
     bare = Observation(points=sphere_obs.points, surface=sphere_obs.surface, sdf=sphere_obs.sdf)
     with pytest.raises(ObservationError, match="normals"):
-        BSSD().fit(bare, Context())
+        BSSD().run(bare, Context())
     with pytest.raises(ValueError, match="smoothness"):
         BSSD.make_params({"smoothness": 0.0})
 
@@ -90,8 +90,8 @@ def test_covers_observed_surfaces_refuses_missing_normals(sphere_obs):
 def test_deterministic(sphere_obs):
     params = BSSD.make_params({"grid": 10})
     q = np.random.default_rng(0).uniform(-25, 25, (10, 3))
-    a = BSSD(params).fit(sphere_obs, Context()).predictive(q, 0)
-    b = BSSD(params).fit(sphere_obs, Context()).predictive(q, 0)
+    a = BSSD(params).run(sphere_obs, Context()).predictive(q, 0)
+    b = BSSD(params).run(sphere_obs, Context()).predictive(q, 0)
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.std, b.std)
 

@@ -85,7 +85,7 @@ def sphere_rec():
     pts, face = trimesh.sample.sample_surface(mesh, 200, seed=1)
     obs = Observation(points=np.asarray(pts), surface=np.zeros(200, int), sdf=np.zeros(200),
                       normals=np.asarray(mesh.face_normals[face]), normals_source="oracle")
-    return GeoSPSR(GeoSPSR.make_params({"grid": 40})).fit(obs, Context())
+    return GeoSPSR(GeoSPSR.make_params({"grid": 40})).run(obs, Context())
 
 
 def test_sphere_mesh_and_sign(sphere_rec):
@@ -103,10 +103,10 @@ def test_sphere_mesh_and_sign(sphere_rec):
 def test_refuses_missing_normals_and_bad_params(sphere_obs):
     bare = Observation(points=sphere_obs.points, surface=sphere_obs.surface, sdf=sphere_obs.sdf)
     with pytest.raises(ObservationError, match="normals"):
-        GeoSPSR().fit(bare, Context())
+        GeoSPSR().run(bare, Context())
     with pytest.raises(ValueError, match="fill"):
         GeoSPSR.make_params({"fill": 1.0})
-    rec = GeoSPSR(GeoSPSR.make_params({"modes": 6, "grid": 12})).fit(sphere_obs, Context())
+    rec = GeoSPSR(GeoSPSR.make_params({"modes": 6, "grid": 12})).run(sphere_obs, Context())
     assert rec.covers == (0, 1)
     with pytest.raises(ObservationError, match="does not cover"):
         rec.predictive(np.zeros((1, 3)), "rv_endo")

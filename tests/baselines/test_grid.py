@@ -138,3 +138,18 @@ def test_grid_reconstruction_mesh_applies_the_rule():
     v, _ = rec.mesh(0)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=0.03)
     assert "farther than" in rec.diagnostics["mesh_dropped_lv_endo"]
+
+
+def test_surface_baselines_refuse_an_observation_without_enough_points_on_any_surface():
+    from shapeuq.core.types import Context, Observation, ObservationError
+    from shapeuq.methods.baselines.bssd import BSSD
+    from shapeuq.methods.baselines.geospsr import GeoSPSR
+    from shapeuq.methods.baselines.spsr import SPSR
+
+    rng = np.random.default_rng(0)
+    nrm = rng.normal(size=(6, 3))
+    obs = Observation(points=rng.normal(size=(6, 3)), surface=[0, 0, 0, 1, 1, 1], sdf=np.zeros(6),
+                      normals=nrm / np.linalg.norm(nrm, axis=1, keepdims=True), normals_source="oracle")
+    for cls in (SPSR, BSSD, GeoSPSR):
+        with pytest.raises(ObservationError, match="at least 4 of its points; no surface has that many"):
+            cls().run(obs, Context())

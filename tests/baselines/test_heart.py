@@ -50,7 +50,7 @@ def test_heart_lv_only(heart, cls, normals):
     from shapeuq.metrics.geometry import geometry
 
     obs = _observation(heart, normals)
-    rec = cls(cls.make_params({"grid": 20})).fit(obs, Context())
+    rec = cls(cls.make_params({"grid": 20})).run(obs, Context())
     assert rec.covers == (0, 1)  # the RV has no points: not covered, never zeros
     geo = geometry(heart, obs, rec, n_points=2000)
     h = max(rec.fields[s].grid.h for s in rec.covers)
@@ -65,6 +65,6 @@ def test_registered_distance_variants_share_the_fit(heart):
     obs = _observation(heart, "oracle", n=60)
     q = heart.vertices[1][::50]
     for raw_cls, dist_cls in ((SPSR, SPSRDistance), (BSSD, BSSDDistance)):
-        raw = raw_cls(raw_cls.make_params({"grid": 12})).fit(obs, Context())
-        dist = dist_cls(dist_cls.make_params({"grid": 12})).fit(obs, Context())
+        raw = raw_cls(raw_cls.make_params({"grid": 12})).run(obs, Context())
+        dist = dist_cls(dist_cls.make_params({"grid": 12})).run(obs, Context())
         np.testing.assert_allclose(dist.predictive(q, 1).std, raw.in_units("distance").predictive(q, 1).std)

@@ -71,7 +71,7 @@ def test_implicit_negative_inside_and_mean_zero_at_points():
     pts, nrm = _sphere(200, radius=25.0)
     obs = Observation(points=pts, surface=np.full(len(pts), 2), sdf=np.zeros(len(pts)),
                       normals=nrm, normals_source="oracle")
-    rec = SPSR(SPSR.make_params({"grid": 16})).fit(obs, Context())
+    rec = SPSR(SPSR.make_params({"grid": 16})).run(obs, Context())
     assert rec.covers == (2,)
     pred = rec.predictive(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 38.0]]), 2)
     assert pred.mean[0] < 0 < pred.mean[1]
@@ -82,14 +82,14 @@ def test_implicit_negative_inside_and_mean_zero_at_points():
 
 def test_method_covers_observed_surfaces_only_and_is_deterministic(sphere_obs):
     params = SPSR.make_params({"grid": 12})
-    a = SPSR(params).fit(sphere_obs, Context(seed=3))
-    b = SPSR(params).fit(sphere_obs, Context(seed=3))
+    a = SPSR(params).run(sphere_obs, Context(seed=3))
+    b = SPSR(params).run(sphere_obs, Context(seed=3))
     assert a.covers == (0, 1)
     q = np.random.default_rng(0).uniform(-30, 30, (20, 3))
     np.testing.assert_array_equal(a.predictive(q, 1).std, b.predictive(q, 1).std)
     with pytest.raises(ObservationError, match="does not cover"):
         a.predictive(q, "rv_endo")
-    dist = SPSRDistance(SPSRDistance.make_params({"grid": 12})).fit(sphere_obs, Context())
+    dist = SPSRDistance(SPSRDistance.make_params({"grid": 12})).run(sphere_obs, Context())
     assert dist.units == "distance"
     assert "grad_norm_lv_endo" in a.diagnostics
 
@@ -97,7 +97,7 @@ def test_method_covers_observed_surfaces_only_and_is_deterministic(sphere_obs):
 def test_refuses_observation_without_normals(sphere_obs):
     obs = Observation(points=sphere_obs.points, surface=sphere_obs.surface, sdf=sphere_obs.sdf)
     with pytest.raises(ObservationError, match="normals"):
-        SPSR().fit(obs, Context())
+        SPSR().run(obs, Context())
 
 
 def test_params_are_validated():
@@ -112,6 +112,6 @@ def test_surface_with_too_few_points_is_not_covered(sphere_obs):
     nrm = np.concatenate([sphere_obs.normals, [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
     obs = Observation(points=pts, surface=np.concatenate([sphere_obs.surface, [3, 3]]),
                       sdf=np.zeros(len(pts)), normals=nrm, normals_source="oracle")
-    rec = SPSR(SPSR.make_params({"grid": 10})).fit(obs, Context())
+    rec = SPSR(SPSR.make_params({"grid": 10})).run(obs, Context())
     assert rec.covers == (0, 1)
     assert rec.diagnostics["not_covered_few_points"] == "rv_epi"

@@ -76,7 +76,7 @@ def _context(cls, shape, atlas_fixture) -> Context:
 
 
 def _fit(name, observation, shape, get_atlas):
-    """Check and fit method `name` with tiny budgets; skips when it is unavailable here."""
+    """Run (check, fit, validate) method `name` with tiny budgets; skips when it is unavailable here."""
     why = method_unavailable(name)
     if why:
         pytest.skip(why)
@@ -84,13 +84,12 @@ def _fit(name, observation, shape, get_atlas):
     method = cls(cls.make_params(tiny_params(cls)))
     context = _context(cls, shape, get_atlas)
     try:
-        method.check(observation, context)
+        return method.run(observation, context)
     except (ObservationError, MethodUnavailable) as exc:
         msg = str(exc)
         assert msg.strip(), f"{name}: check() raised {type(exc).__name__} with an empty message"
         assert any(w in msg.lower() for w in FIX_WORDS), f"{name}: refusal does not name the fix: {msg!r}"
         pytest.skip(f"{name} refuses the tiny observation: {msg}")
-    return method.fit(observation, context)
 
 
 @pytest.fixture(scope="module")
@@ -185,9 +184,9 @@ def tiny_reconstructions(metric_observation, shape):
     field, which `calibration_distance` needs): a metric must apply to at least one of them."""
     oracle = core.METHODS.get("oracle")
     bssd = core.METHODS.get("bssd")
-    return [_sampler_like(oracle(oracle.make_params({"n_samples": 20})).fit(metric_observation,
+    return [_sampler_like(oracle(oracle.make_params({"n_samples": 20})).run(metric_observation,
                                                                            Context(seed=SEED, truth=shape))),
-            bssd(bssd.make_params({"grid": 24})).fit(metric_observation, Context(seed=SEED))]
+            bssd(bssd.make_params({"grid": 24})).run(metric_observation, Context(seed=SEED))]
 
 
 @pytest.mark.parametrize("name", core.METRIC_FUNCTIONS.names())
@@ -246,7 +245,7 @@ discover()
 shape = get_shape("test-0")
 obs = core.SCENARIOS.get("surface_points")(shape, np.random.default_rng(7), n=40)
 cls = core.METHODS.get(sys.argv[1])
-rec = cls(cls.make_params(json.loads(sys.argv[2]))).fit(obs, Context(seed=7, atlas=load_atlas("tiny")))
+rec = cls(cls.make_params(json.loads(sys.argv[2]))).run(obs, Context(seed=7, atlas=load_atlas("tiny")))
 pts = np.random.default_rng(1).uniform(-40, 40, size=(25, 3))
 pred = rec.predictive(pts, rec.covers[0])
 print(json.dumps({"mean": pred.mean.tolist(), "std": pred.std.tolist()}))

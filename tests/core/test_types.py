@@ -98,3 +98,58 @@ def test_reconstruction_refuses_uncovered_surfaces():
         rec.predictive(np.zeros((1, 3)), 2)
     ctx = Context(seed=5)
     assert ctx.rng(1).normal() == Context(seed=5).rng(1).normal() != ctx.rng(2).normal()
+
+
+class Recorder(Method):
+    """Returns whatever `result` says and records whether fit ran."""
+
+    name = "recorder"
+
+    @dataclass(frozen=True)
+    class Params:
+        pass
+
+    needs = frozenset({"normals"})
+
+    def __init__(self, result=None):
+        super().__init__()
+        self.result, self.fitted = result, False
+
+    def fit(self, observation, context):
+        self.fitted = True
+        if isinstance(self.result, Exception):
+            raise self.result
+        return self.result
+
+
+def _with_normals():
+    return Observation(points=np.zeros((1, 3)), surface=[0], sdf=[0], normals=np.ones((1, 3)), normals_source="oracle")
+
+
+def test_run_is_final():
+    with pytest.raises(TypeError, match="overrides Method.run, which is final"):
+        class Sneaky(Toy):
+            def run(self, observation, context):
+                return None
+
+
+def test_run_refuses_before_fit():
+    method = Recorder(Half(covers=(0,)))
+    with pytest.raises(ObservationError, match="needs oriented normals"):
+        method.run(Observation(points=np.zeros((1, 3)), surface=[0], sdf=[0]), Context())
+    assert not method.fitted
+    assert method.run(_with_normals(), Context()).covers == (0,) and method.fitted
+
+
+@pytest.mark.parametrize("result,error,message", [
+    ({"mean": 0}, TypeError, "method 'recorder': fit() returned dict, not a Reconstruction"),
+    (Half(covers=()), ValueError, "method 'recorder': the reconstruction covers no surface"),
+    (Half(covers=(0, 4)), ValueError, "method 'recorder': covers (0, 4) must list distinct surface indices 0..3"),
+    (Half(covers=(0,), diagnostics={"err": np.zeros(3)}), TypeError,
+     "method 'recorder': diagnostic 'err' is a ndarray"),
+    (ObservationError("too few points"), RuntimeError, "method 'recorder' refused the observation inside fit()"),
+])
+def test_run_validates_what_fit_returns(result, error, message):
+    with pytest.raises(error) as err:
+        Recorder(result).run(_with_normals(), Context())
+    assert message in str(err.value)

@@ -54,7 +54,7 @@ def test_map_method_recovers_a_shape_of_the_atlas(toy_atlas):
     z_true = toy_atlas.training_latents[3]
     obs = _self_observation(toy_atlas, z_true)
     params = DeepSDFMAP.make_params({"n_inits": 4, "steps": 200, "lr": 0.05, "mesh_resolution": 32})
-    rec = DeepSDFMAP(params).fit(obs, Context(seed=3, atlas=toy_atlas))
+    rec = DeepSDFMAP(params).run(obs, Context(seed=3, atlas=toy_atlas))
     assert rec.covers == (0, 1, 2, 3)
     start = toy_atlas.sdf_mm_numpy(obs.points, rec.artifacts["map_inits"])
     start_rms = np.sqrt(np.mean(np.take_along_axis(start, obs.surface[None, :, None], 2) ** 2, axis=(1, 2)))
@@ -69,7 +69,7 @@ def test_map_method_recovers_a_shape_of_the_atlas(toy_atlas):
     np.testing.assert_array_equal(rec.artifacts["latent_map"], rec.artifacts["map_optima"][np.argmin(vals)])
     verts, faces = rec.mesh("lv_endo")
     assert len(faces) > 0
-    again = DeepSDFMAP(params).fit(obs, Context(seed=3, atlas=toy_atlas))
+    again = DeepSDFMAP(params).run(obs, Context(seed=3, atlas=toy_atlas))
     np.testing.assert_array_equal(again.artifacts["latent_map"], rec.artifacts["latent_map"])
 
 
@@ -88,16 +88,16 @@ def test_latent_reconstruction_with_samples(toy_atlas):
 
 def test_registration_params_and_errors(toy_atlas):
     assert METHODS.get("deepsdf-map") is DeepSDFMAP and "atlas" in DeepSDFMAP.needs
-    with pytest.raises(ValueError, match="prior must be"):
+    with pytest.raises(ValueError, match="parameter .prior. of .deepsdf-map. must be one of paper, data, got .flat."):
         DeepSDFMAP.make_params({"prior": "flat"})
     with pytest.raises(ValueError, match="unknown parameter"):
         DeepSDFMAP.make_params({"n_init": 3})
     obs = Observation(points=np.zeros((2, 3)), surface=[0, 1], sdf=[0, 0])
     with pytest.raises(MethodUnavailable, match="atlas"):
-        DeepSDFMAP().fit(obs, Context())
+        DeepSDFMAP().run(obs, Context())
     empty = Observation(points=np.zeros((0, 3)), surface=[], sdf=[])
     with pytest.raises(ObservationError, match="at least one"):
-        DeepSDFMAP().fit(empty, Context(atlas=toy_atlas))
+        DeepSDFMAP().run(empty, Context(atlas=toy_atlas))
     rng = np.random.default_rng(0)
     draws = initial_codes(toy_atlas, 2000, rng, "data")
     mean, cov = toy_atlas.prior("data")

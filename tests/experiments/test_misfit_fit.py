@@ -52,10 +52,10 @@ def test_misfit_predictive_widens_the_latent_one(fitted):
     cls = METHODS.get("laplace")
     base = dict(n_maps=2, map_steps=40, samples=60, n_predictive=40, prior="data", likelihood="sum")
     ctx = Context(seed=0, atlas=atlas)
-    plain = cls(cls.make_params(base)).fit(obs, ctx)
+    plain = cls(cls.make_params(base)).run(obs, ctx)
     method = cls(cls.make_params({**base, "predictive": "misfit"}))
     method.check(obs, ctx)
-    wide = method.fit(obs, ctx)
+    wide = method.run(obs, ctx)
     from shapeuq.datasets.shape import nearest_distance
     from shapeuq.methods.deepsdf.misfit import fit_residual_rms, load_model, model_key, normalised
 

@@ -79,7 +79,7 @@ def test_noise_inference_recovers_zeta2(linear_atlas, make_obs, cls):
     assert abs(m - noise**2) < 3 * s + 0.05  # identifiable: the exact posterior sits at the true variance
     params = cls.make_params({"chains": 2, "warmup": 100, "samples": 200, "infer_noise": True, "likelihood": "sum",
                               "zeta2": 1.0, "n_predictive": 400, "predictive": "observation"})
-    rec = cls(params).fit(obs, Context(seed=4, atlas=linear_atlas))
+    rec = cls(params).run(obs, Context(seed=4, atlas=linear_atlas))
     z2 = rec.artifacts["zeta2_samples"]
     assert z2.shape == (2, 200) and np.all((z2 > 0) & (z2 < 10))
     assert rec.artifacts["latent_samples"].shape == (2, 200, linear_atlas.latent_dim)
@@ -105,7 +105,7 @@ def test_laplace_noise_inference(linear_atlas, make_obs):
     obs = make_obs(linear_atlas, k=120, noise=noise, seed=3)
     m, s = exact_zeta2_posterior(linear_atlas, obs)
     rec = Laplace(Laplace.make_params({"n_maps": 3, "map_steps": 400, "samples": 2000, "infer_noise": True,
-                                       "likelihood": "sum", "n_predictive": 50})).fit(obs, Context(seed=0, atlas=linear_atlas))
+                                       "likelihood": "sum", "n_predictive": 50})).run(obs, Context(seed=0, atlas=linear_atlas))
     z2 = rec.artifacts["zeta2_samples"]
     assert z2.shape == (1, 2000) and np.all((z2 > 0) & (z2 < 10))
     assert rec.diagnostics["zeta2_mean"] == pytest.approx(m, abs=0.5 * s + 0.02)

@@ -99,7 +99,7 @@ def test_laplace_is_exact_on_linear_atlas(linear_atlas, make_obs):
     np.testing.assert_allclose(comps.covariances[0], cov, rtol=1e-3, atol=1e-4 * np.abs(cov).max())
     assert comps.n_repaired == 0
     rec = Laplace(Laplace.make_params({"n_maps": 3, "map_steps": 400, "map_lr": 0.05, "samples": 2000,
-                                       "zeta2": 0.5, "likelihood": "sum"})).fit(obs, Context(seed=2, atlas=linear_atlas))
+                                       "zeta2": 0.5, "likelihood": "sum"})).run(obs, Context(seed=2, atlas=linear_atlas))
     draws = rec.artifacts["latent_samples"]
     assert draws.shape == (1, 2000, linear_atlas.latent_dim)
     np.testing.assert_allclose(rec.artifacts["map_latents"], np.broadcast_to(mean, (3, len(mean))),
@@ -127,7 +127,7 @@ def test_methods_recover_linear_atlas_posterior(linear_atlas, make_obs, cls):
     obs = make_obs(linear_atlas, k=60)
     mean, cov = linear_atlas.exact_posterior(obs)
     params = cls.make_params({"chains": 2, "warmup": 100, "samples": 200, "n_predictive": 50, "map_steps": 150})
-    rec = cls(params).fit(obs, Context(seed=5, atlas=linear_atlas))
+    rec = cls(params).run(obs, Context(seed=5, atlas=linear_atlas))
     draws = rec.artifacts["latent_samples"]
     assert draws.shape == (2, 200, linear_atlas.latent_dim) and draws.dtype == np.float32
     assert_gaussian(draws, mean, cov)
@@ -149,7 +149,7 @@ def test_pyro_and_numpyro_agree_in_distribution(linear_atlas, make_obs):
     for cls in (NUTSPyro, NUTSNumPyro):
         params = cls.make_params({"chains": 2, "warmup": 100, "samples": 250, "prior": "data", "likelihood": "sum",
                                   "zeta2": 2.0})
-        out.append(cls(params).fit(obs, Context(seed=11, atlas=linear_atlas)).artifacts["latent_samples"])
+        out.append(cls(params).run(obs, Context(seed=11, atlas=linear_atlas)).artifacts["latent_samples"])
     (a, b) = out
     ea, eb = _ess(a), _ess(b)
     va, vb = a.reshape(-1, a.shape[-1]).var(0), b.reshape(-1, b.shape[-1]).var(0)

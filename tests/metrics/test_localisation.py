@@ -129,14 +129,14 @@ def test_spearman_against_brute_force_ranks():
 
 
 def fit(cls, shape, seed=0, **params):
-    return cls(cls.make_params(params)).fit(OBS, Context(seed=seed, truth=shape))
+    return cls(cls.make_params(params)).run(OBS, Context(seed=seed, truth=shape))
 
 
 def test_error_oracle_has_zero_ause_through_the_metric(shape20):
     cls = METHODS.get("error-oracle")
     assert cls is ErrorOracle and cls.reference and cls.needs == frozenset({"truth"})
     with pytest.raises(MethodUnavailable, match="ground-truth"):
-        ErrorOracle().fit(OBS, Context(seed=0))
+        ErrorOracle().run(OBS, Context(seed=0))
     rec = fit(ErrorOracle, shape20, seed=2)
     out = localisation(shape20, OBS, rec, points="gt_band", max_points=500)
     assert METRIC_FUNCTIONS.get("localisation") is localisation

@@ -24,7 +24,7 @@ OBS = Observation(points=np.zeros((1, 3)), surface=[0], sdf=[0.0])
 
 
 def fit(cls, shape, seed=0, **params):
-    return cls(cls.make_params(params)).fit(OBS, Context(seed=seed, truth=shape))
+    return cls(cls.make_params(params)).run(OBS, Context(seed=seed, truth=shape))
 
 
 def test_registered_as_references_that_need_the_truth():
@@ -32,8 +32,8 @@ def test_registered_as_references_that_need_the_truth():
         cls = METHODS.get(name)
         assert cls.reference and cls.needs == frozenset({"truth"})
     with pytest.raises(MethodUnavailable, match="ground-truth"):
-        Oracle().fit(OBS, Context(seed=0))
-    with pytest.raises(ValueError, match="sigma_mm must be > 0"):
+        Oracle().run(OBS, Context(seed=0))
+    with pytest.raises(ValueError, match="parameter .sigma_mm. of .oracle. must be > 0.0, got 0.0"):
         Oracle.make_params({"sigma_mm": 0.0})
 
 

@@ -63,7 +63,7 @@ def test_every_fault_gets_its_status(fault_run):
     cell = next(c for c in cells if c.key == ok["key"])
     shape = DATASETS.get("toy").load(cell.shape)
     obs = SCENARIOS.get("toy-points")(shape, cell.observation_rng(), **cell.scenario_params)
-    rec = METHODS.get("toy-mean")().fit(obs, Context(seed=cell.method_seed()))
+    rec = METHODS.get("toy-mean")().run(obs, Context(seed=cell.method_seed()))
     in_process = 2.0 * np.mean(np.abs(rec.predictive(obs.points, 0).mean))
     assert ok["metrics"]["toy_abs"] == pytest.approx(in_process, rel=1e-12)
     assert ok["diagnostics"]["peak_rss_mb"] > 10 and ok["runtime_s"] >= 0

@@ -111,9 +111,9 @@ def test_shape_errors(discovered, tmp_path, shapes, message):
 def test_scenario_and_experiment_errors(discovered, tmp_path):
     points = 'scenario = "toy-points"'
     refused_edit(tmp_path, points, points + '\nparams = { m = 3 }',
-                 "unknown parameter(s) m; allowed: n, sigma")
+                 "unknown parameter(s) m for scenario 'toy-points'; allowed: n, sigma")
     refused_edit(tmp_path, points, points + '\nparams = { n = "six" }',
-                 "params.n: must be a number")
+                 "params: parameter 'n' of 'toy-points' must be a number")
     refused_edit(tmp_path, "repetitions = 1", "repetitions = 0", "repetitions: must be an integer >= 1")
     refused_edit(tmp_path, "timeout_s = 4", 'timeout_s = "long"', "timeout_s: must be a positive number")
     path = toy_suite(tmp_path, ['method = "toy-mean"'])
@@ -223,12 +223,14 @@ def test_unknown_atlas_is_refused_at_load(discovered, tmp_path):
 
 
 @pytest.mark.parametrize("scenario,params,message", [
-    ("surface_points", 'normals = "orcale"', "params.normals: 'orcale' is not allowed; allowed: none, oracle, estimated"),
-    ("surface_points", "n = -3", "params.n: must be >= 1, got -3"),
-    ("surface_points", "sigma = -0.5", "params.sigma: must be >= 0.0, got -0.5"),
-    ("surface_points", 'surfaces = ["lv_endo", 7]', "params.surfaces: 7 is not allowed; allowed: 0, 1, 2, 3, lv_endo"),
-    ("lv_only", "normal_noise_deg = -1", "params.normal_noise_deg: must be >= 0.0"),
-    ("sparsity", "level = 6", "params.level: must be >= 1 and <= 5, got 6"),
+    ("surface_points", 'normals = "orcale"',
+     "params: parameter 'normals' of 'surface_points' must be one of none, oracle, estimated, got 'orcale'"),
+    ("surface_points", "n = -3", "parameter 'n' of 'surface_points' must be >= 1, got -3"),
+    ("surface_points", "sigma = -0.5", "parameter 'sigma' of 'surface_points' must be >= 0.0, got -0.5"),
+    ("surface_points", 'surfaces = ["lv_endo", 7]',
+     "parameter 'surfaces' of 'surface_points' must list only values among 0, 1, 2, 3, lv_endo, lv_epi, rv_endo, rv_epi, got 7"),
+    ("lv_only", "normal_noise_deg = -1", "parameter 'normal_noise_deg' of 'lv_only' must be >= 0.0"),
+    ("sparsity", "level = 6", "parameter 'level' of 'sparsity' must be >= 1 and <= 5, got 6"),
 ])
 def test_scenario_values_are_refused_at_load(discovered, tmp_path, scenario, params, message):
     refused_edit(tmp_path, 'scenario = "toy-points"', f'scenario = "{scenario}"\nparams = {{ {params} }}',
@@ -237,7 +239,7 @@ def test_scenario_values_are_refused_at_load(discovered, tmp_path, scenario, par
 
 def test_scenario_sweep_values_are_checked_and_valid_ones_pass(discovered, tmp_path):
     refused_edit(tmp_path, 'scenario = "toy-points"', 'scenario = "surface_points"\nsweep = { sigma = [0.5, -1.0] }',
-                 "sigma: must be >= 0.0, got -1.0")
+                 "parameter 'sigma' of 'surface_points' must be >= 0.0, got -1.0")
     path = toy_suite(tmp_path, ['method = "toy-mean"'])
     path.write_text(path.read_text().replace('scenario = "toy-points"', 'scenario = "surface_points"\n'
                                  'params = { n = 50, sigma = 1.0, normals = "oracle", surfaces = ["lv_endo", 1] }'))
