@@ -124,19 +124,10 @@ def _load_adam_state(opt: torch.optim.Adam, extra: dict[str, np.ndarray]) -> Non
     opt.load_state_dict(sd)
 
 
-def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | Path, *, seed: int = 0,
-          resume: bool = True, progress: bool = True, meta: dict[str, Any] | None = None,
-          log: Callable[[str], None] | None = None) -> Path:
-    """Train an atlas on `samples` (one dict(points (N,3) mm, sdf (N,4) mm) per shape); write `out`."""
-    out = Path(out)
-    log = log or (lambda msg: print(msg, file=sys.stderr))
-    if config.max_shapes:
-        samples = samples[: config.max_shapes]
-    if not samples:
-        raise ValueError("no training shapes: the cohort's training split is empty")
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
-    center, scale, box = normalisation(samples, config.box_margin)
+def training_pools(config: TrainConfig, samples: list[dict[str, np.ndarray]], rng: np.random.Generator,
+                   center: np.ndarray, scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each shape's pool of normalised training samples, cut to the smallest pool: points (N, P, 3)
+    and SDF (N, P, 4) in normalised units (`points_per_shape` drawn per shape by `rng`, or all)."""
     xs, ss = [], []
     for smp in samples:
         pts, sdf = np.asarray(smp["points"], np.float32), np.asarray(smp["sdf"], np.float32)
@@ -150,10 +141,82 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
         xs.append((pts[keep] - center) / scale)
         ss.append(sdf[keep] / scale)
     pool = min(len(x) for x in xs)
-    x_all = torch.from_numpy(np.stack([x[:pool] for x in xs]).astype(np.float32))  # (N, P, 3)
-    s_all = torch.from_numpy(np.stack([s[:pool] for s in ss]).astype(np.float32))  # (N, P, 4)
+    x_all = torch.from_numpy(np.stack([x[:pool] for x in xs]).astype(np.float32))
+    s_all = torch.from_numpy(np.stack([s[:pool] for s in ss]).astype(np.float32))
+    return x_all, s_all
+
+
+def _resume(snap: Path, run_meta: dict[str, Any], net: SDFNet, latents: torch.nn.Parameter,
+            opt: torch.optim.Adam, log: Callable[[str], None]) -> tuple[int, list, float]:
+    """Load the snapshot into net, latents and Adam if it was made with the same config and seed
+    (`run_meta`); returns (start epoch, loss history, seconds trained), (0, [], 0.0) without one."""
+    if not snap.is_file():
+        return 0, [], 0.0
+    snet, slat, smeta, extra = load_checkpoint(snap)
+    if smeta.get("config") != run_meta["config"] or smeta.get("seed") != run_meta["seed"]:
+        log(f"ignoring snapshot {snap}: it was made with another configuration or seed")
+        return 0, [], 0.0
+    net.load_state_dict(snet.state_dict())
+    with torch.no_grad():
+        latents.copy_(torch.from_numpy(slat))
+    _load_adam_state(opt, extra)
+    log(f"resuming from {snap} at epoch {smeta['epoch']}")
+    return smeta["epoch"], smeta["history"], smeta["train_seconds"]
+
+
+def train_epoch(net: SDFNet, latents: torch.nn.Parameter, opt: torch.optim.Adam, x_all: torch.Tensor,
+                s_all: torch.Tensor, config: TrainConfig, scale: float, epoch: int, seed: int) -> dict[str, float]:
+    """One epoch of Adam steps: every shape's pool in chunks of `points_per_step` points, shapes in
+    batches of `shapes_per_step`, both shuffled by a generator of (seed, epoch). Returns the mean
+    loss terms and the data RMSE (mm)."""
+    n_shapes, pool = x_all.shape[:2]
+    step_pts = min(config.points_per_step, pool)
+    per_step = config.shapes_per_step or n_shapes
+    for g, base in zip(opt.param_groups, (config.lr, config.lr_latent)):
+        g["lr"] = base * config.lr_factor(epoch)
+    erng = np.random.default_rng(np.random.SeedSequence([seed, 2, epoch]))
+    perm = torch.from_numpy(np.stack([erng.permutation(pool) for _ in range(n_shapes)]))
+    order = erng.permutation(n_shapes)
+    sums = {"total": 0.0, "data": 0.0, "latent": 0.0, "lipschitz": 0.0}
+    steps = 0
+    for c in range(max(1, pool // step_pts)):
+        idx_pts = perm[:, c * step_pts:(c + 1) * step_pts]
+        for j in range(0, n_shapes, per_step):
+            shp = torch.from_numpy(order[j:j + per_step])
+            rows, cols = shp[:, None], idx_pts[shp]  # index the batch only, never copy whole pools
+            x, s = x_all[rows, cols], s_all[rows, cols]
+            loss, parts = atlas_loss(net, x, s, latents[shp], config.latent_reg, config.alpha, scale)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sums["total"] += float(loss.detach())
+            for k, v in parts.items():
+                sums[k] += float(v.detach())
+            steps += 1
+    terms = {k: v / steps for k, v in sums.items()}
+    terms["data_rmse_mm"] = math.sqrt(terms["data"])
+    return terms
+
+
+def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | Path, *, seed: int = 0,
+          resume: bool = True, progress: bool = True, meta: dict[str, Any] | None = None,
+          log: Callable[[str], None] | None = None) -> Path:
+    """Train an atlas on `samples` (one dict(points (N,3) mm, sdf (N,4) mm) per shape); write `out`.
+
+    A snapshot beside `out` every `snapshot_every` epochs makes an interrupted run resumable.
+    """
+    out = Path(out)
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    if config.max_shapes:
+        samples = samples[: config.max_shapes]
+    if not samples:
+        raise ValueError("no training shapes: the cohort's training split is empty")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+    center, scale, box = normalisation(samples, config.box_margin)
+    x_all, s_all = training_pools(config, samples, rng, center, scale)
+    n_shapes, pool = x_all.shape[:2]
     digest = hashlib.sha256(x_all.numpy().tobytes() + s_all.numpy().tobytes()).hexdigest()
-    n_shapes = len(samples)
     arch = config.architecture()
     net = SDFNet(arch, seed=seed)
     latents = torch.nn.Parameter(torch.randn(n_shapes, arch.latent_dim,
@@ -161,22 +224,11 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
     opt = torch.optim.Adam([{"params": list(net.parameters()), "lr": config.lr},
                             {"params": [latents], "lr": config.lr_latent}])
     snap = out.with_name(out.stem + ".snapshot.safetensors")
-    start, history, elapsed = 0, [], 0.0
     cfg_dict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
-    if resume and snap.is_file():
-        snet, slat, smeta, extra = load_checkpoint(snap)
-        if smeta.get("config") == {**cfg_dict, "sigma": config.sigma} and smeta.get("seed") == seed:
-            net.load_state_dict(snet.state_dict())
-            with torch.no_grad():
-                latents.copy_(torch.from_numpy(slat))
-            _load_adam_state(opt, extra)
-            start, history, elapsed = smeta["epoch"], smeta["history"], smeta["train_seconds"]
-            log(f"resuming from {snap} at epoch {start}")
-        else:
-            log(f"ignoring snapshot {snap}: it was made with another configuration or seed")
+    run_meta = {"config": {**cfg_dict, "sigma": config.sigma}, "seed": seed}
+    start, history, elapsed = _resume(snap, run_meta, net, latents, opt, log) if resume else (0, [], 0.0)
     step_pts = min(config.points_per_step, pool)
     n_chunks = max(1, pool // step_pts)
-    per_step = config.shapes_per_step or n_shapes
 
     from tqdm import tqdm
 
@@ -186,36 +238,14 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
     terms: dict[str, float] = {}
 
     def meta_now(epoch: int) -> dict[str, Any]:
-        return {**(meta or {}), "config": {**cfg_dict, "sigma": config.sigma}, "seed": seed, "epoch": epoch,
+        return {**(meta or {}), **run_meta, "epoch": epoch,
                 "normalisation": {"center": center.tolist(), "scale": scale, "box_mm": box.tolist()}, "history": history,
                 "train_seconds": time.perf_counter() - t0, "n_training_shapes": n_shapes,
                 "final_losses": terms, "samples_sha256": digest, "pool_per_shape": pool,
                 "point_evaluations": int(epoch * n_chunks * step_pts * n_shapes)}
 
     for epoch in bar:
-        for g, base in zip(opt.param_groups, (config.lr, config.lr_latent)):
-            g["lr"] = base * config.lr_factor(epoch)
-        erng = np.random.default_rng(np.random.SeedSequence([seed, 2, epoch]))
-        perm = torch.from_numpy(np.stack([erng.permutation(pool) for _ in range(n_shapes)]))
-        order = erng.permutation(n_shapes)
-        sums = {"total": 0.0, "data": 0.0, "latent": 0.0, "lipschitz": 0.0}
-        steps = 0
-        for c in range(n_chunks):
-            idx_pts = perm[:, c * step_pts:(c + 1) * step_pts]
-            for j in range(0, n_shapes, per_step):
-                shp = torch.from_numpy(order[j:j + per_step])
-                rows, cols = shp[:, None], idx_pts[shp]  # index the batch only, never copy whole pools
-                x, s = x_all[rows, cols], s_all[rows, cols]
-                loss, parts = atlas_loss(net, x, s, latents[shp], config.latent_reg, config.alpha, scale)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sums["total"] += float(loss.detach())
-                for k, v in parts.items():
-                    sums[k] += float(v.detach())
-                steps += 1
-        terms = {k: v / steps for k, v in sums.items()}
-        terms["data_rmse_mm"] = math.sqrt(terms["data"])
+        terms = train_epoch(net, latents, opt, x_all, s_all, config, scale, epoch, seed)
         history.append([epoch + 1, terms["total"], terms["data"]])
         bar.set_postfix(loss=f"{terms['total']:.3g}", rmse_mm=f"{terms['data_rmse_mm']:.3f}")
         if (epoch + 1) % config.snapshot_every == 0 and epoch + 1 < config.epochs:
