@@ -159,15 +159,15 @@ def build(cell: Cell, shape: Any) -> tuple[Method, Context]:
 
 
 def fit(method: Method, observation: Observation, context: Context) -> tuple[Reconstruction, float]:
-    """Check the observation, then fit; return the reconstruction and the fit's wall time (the
-    `fit` phase). A refusal by the check raises `Refused`; an error in the fit propagates."""
+    """`method.run` (check, fit, validate the reconstruction) in the `fit` phase; return the
+    reconstruction and its wall time. A refusal (ObservationError or MethodUnavailable, which only
+    the check raises, before any work) raises `Refused`; any other error propagates."""
+    t0 = time.perf_counter()
     try:
-        method.check(observation, context)
+        with timing.phase("fit"):
+            reconstruction = method.run(observation, context)
     except (ObservationError, MethodUnavailable) as exc:
         raise Refused(f"{type(exc).__name__}: {exc}") from None
-    t0 = time.perf_counter()
-    with timing.phase("fit"):
-        reconstruction = method.fit(observation, context)
     return reconstruction, time.perf_counter() - t0
 
 
