@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from shapeuq.core import salts
 from shapeuq.core.registry import dataset
 from shapeuq.core.types import SURFACES
 from shapeuq.datasets import generator
@@ -112,7 +113,7 @@ def _sex_and_size(shape_id: str, seed: int, rng: np.random.Generator) -> tuple[s
         return sex, generator.size_factor(sex, float(rng.uniform(0.35, 0.65)))
     n = GROUPS[group][2]
     count = (n - sex_code + 1) // 2
-    perm = np.random.default_rng(np.random.SeedSequence([int(seed), _GROUP_CODE[group], 999, sex_code])).permutation(count)
+    perm = np.random.default_rng(np.random.SeedSequence([int(seed), _GROUP_CODE[group], salts.COHORT_SIZE_STRATA, sex_code])).permutation(count)
     return sex, generator.size_factor(sex, (perm[idx // 2] + 0.5) / count)
 
 

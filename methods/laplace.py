@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shapeuq.core import salts
 from shapeuq.core.params import param
 from shapeuq.core.registry import method
 from shapeuq.core.types import Context, Observation
@@ -129,7 +130,7 @@ class Laplace(LatentPosteriorMethod):
 
         p = self.params
         atlas = context.atlas
-        rng = context.rng(0x1A9)
+        rng = context.rng(salts.LAPLACE_DRAWS)
         post = TorchPosterior(atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma, likelihood=p.likelihood)
         t0 = time.perf_counter()
         z0 = initial_codes(atlas, p.n_maps, rng, kind=p.init, prior=p.prior, sigma=p.sigma)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from shapeuq.core import salts
 from shapeuq.core.params import param
 from shapeuq.core.types import Context, Method, Observation
 from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
@@ -206,7 +207,7 @@ class SampledLatentMethod(LatentPosteriorMethod):
         p = self.params
         posterior = TorchPosterior(context.atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma,
                                    likelihood=p.likelihood)
-        rng = context.rng(0x5A4D)
+        rng = context.rng(salts.MCMC_INIT)
         t0 = time.perf_counter()
         init = initial_points(posterior, p, rng)
         init_s = time.perf_counter() - t0

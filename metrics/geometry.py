@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shapeuq.core import salts
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.types import SURFACES, ObservationError
 from shapeuq.datasets import geometry as geo
@@ -124,7 +125,7 @@ class SurfaceDistances:
 def surface_distances(mesh_a: tuple[np.ndarray, np.ndarray], mesh_b: tuple[np.ndarray, np.ndarray],
                       n_points: int = DEFAULT_N_POINTS, seed: int = 0) -> SurfaceDistances:
     """CD, HD, HD95 between meshes A and B from n_points area-uniform samples on each."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x6E0]))
+    rng = np.random.default_rng(np.random.SeedSequence([seed, salts.SURFACE_SAMPLES]))
     pa = sample_surface(*mesh_a, n_points, rng)
     pb = sample_surface(*mesh_b, n_points, rng)
     d_ab = point_mesh_distance(pa, *mesh_b)

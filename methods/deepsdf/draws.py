@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from shapeuq.core import salts
 from shapeuq.core.registry import DATASETS
 from shapeuq.core.types import SURFACES, surface_index
 from shapeuq.datasets.shape import Shape
@@ -140,7 +141,7 @@ class AtlasDraws:
         mean, cov = atlas.prior("data")
         chol = np.linalg.cholesky(np.asarray(cov, dtype=np.float64))
         for attempt in range(MAX_REDRAWS):
-            rng = np.random.default_rng(np.random.SeedSequence([self.seed, index, attempt, 0xA71A5]))
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, index, attempt, salts.ATLAS_DRAW]))
             z = (np.asarray(mean, dtype=np.float64) + chol @ rng.standard_normal(atlas.latent_dim)).astype(np.float32)
             try:
                 meshes = [atlas.mesh(z, s, MESH_RESOLUTION) for s in range(len(SURFACES))]

@@ -23,6 +23,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
+from shapeuq.core import salts
 from shapeuq.methods.deepsdf.checkpoint import load_checkpoint, save_checkpoint
 from shapeuq.methods.deepsdf.network import Architecture, SDFNet
 
@@ -174,7 +175,7 @@ def train_epoch(net: SDFNet, latents: torch.nn.Parameter, opt: torch.optim.Adam,
     per_step = config.shapes_per_step or n_shapes
     for g, base in zip(opt.param_groups, (config.lr, config.lr_latent)):
         g["lr"] = base * config.lr_factor(epoch)
-    erng = np.random.default_rng(np.random.SeedSequence([seed, 2, epoch]))
+    erng = np.random.default_rng(np.random.SeedSequence([seed, salts.TRAIN_EPOCH, epoch]))
     perm = torch.from_numpy(np.stack([erng.permutation(pool) for _ in range(n_shapes)]))
     order = erng.permutation(n_shapes)
     sums = {"total": 0.0, "data": 0.0, "latent": 0.0, "lipschitz": 0.0}
@@ -212,7 +213,7 @@ def train(config: TrainConfig, samples: list[dict[str, np.ndarray]], out: str | 
     if not samples:
         raise ValueError("no training shapes: the cohort's training split is empty")
     torch.manual_seed(seed)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+    rng = np.random.default_rng(np.random.SeedSequence([seed, salts.TRAIN_INIT]))
     center, scale, box = normalisation(samples, config.box_margin)
     x_all, s_all = training_pools(config, samples, rng, center, scale)
     n_shapes, pool = x_all.shape[:2]
