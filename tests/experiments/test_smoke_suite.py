@@ -113,7 +113,7 @@ def test_builder_reports_missing_cells(tmp_path, status):
     store = Store(tmp_path)
     cells = []
     for i, (method, st) in enumerate([("good", "ok"), ("good", "ok"), ("bad", status), ("bad", "ok")]):
-        cell = Cell(suite="t", experiment="toy", method=method, method_label=method, params={}, method_version="1",
+        cell = Cell(suite="t", experiment="builder-only", method=method, method_label=method, params={}, method_version="1",
                     dataset="d", shape=f"s{i}", scenario="sc", scenario_label="sc", scenario_params={},
                     repetition=0, seed=0, atlas="tiny", timeout_s=10, metrics=(), metric_options={}, modules=(),
                     reference=False).with_key()
@@ -122,7 +122,7 @@ def test_builder_reports_missing_cells(tmp_path, status):
         store.write(cell, CellResult(cell.key, st, metrics=metrics, runtime_s=1.0,
                                      error="ValueError: boom" if st != "ok" else None))
     store.plan("t", cells, [("m", "mm", "lower", "", "toy", 0)])
-    table = build_tables(store, "t")["toy"]
+    table = build_tables(store, "t")["builder-only"]  # an unregistered experiment: the default layout
     good, bad = table.rows
     assert good.values["m"].mean == 0.5 and good.values["m"].n == 2 and good.n_ok == 2
     assert bad.values["m"].mean == 3.0 and bad.values["m"].n == 1 and (bad.n_ok, bad.n_cells) == (1, 2)
