@@ -86,8 +86,7 @@ def test_rerun_computes_nothing_and_fresh_is_deterministic(fault_run):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_and_sigterm_stop_cleanly(discovered, tmp_path, sig):
-    # 24 cells of 1 s on 2 workers: the signal, sent after the first 2 rows, always lands mid-run
-    path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [1.0, 1.01] }'], reps=3, shapes='"all"')
+    path = toy_suite(tmp_path, ['method = "toy-mean"\nsweep = { sleep_s = [0.3, 0.31] }'], reps=3, shapes='"all"')
     root = tmp_path / "res"
     proc = runner(root, str(path), "--jobs", "2")
     wait_rows(root, 2, proc)

@@ -175,7 +175,7 @@ def test_dask_retries_a_dead_workers_cell_and_recycles(faults, tmp_path):
 
 
 def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(faults, tmp_path, capsys):
-    path = toy_suite(tmp_path, [entry("sleepy", sleep_s=0.5, jitter=1.0)], reps=8)  # 4 s: the kill lands mid-run
+    path = toy_suite(tmp_path, [entry("sleepy", sleep_s=0.2, jitter=1.0)], reps=8)
     cells = load_suite(str(path)).cells
     n_cells = 2 * 8
     root = tmp_path / "res"

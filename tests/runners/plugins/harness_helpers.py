@@ -1,5 +1,6 @@
 """Helpers shared by the harness tests (importable because conftest puts this folder on sys.path)."""
 
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -23,10 +24,15 @@ def toy_suite(tmp_path: Path, methods: list[str], *, timeout_s: float = 4, reps:
 
 
 def runner(root: Path, *args: str, plugin: str = "shapeuq_testplugin") -> subprocess.Popen:
-    """Start `shapeuq run ARGS` as a subprocess writing to the store in `root`."""
+    """Start `shapeuq run ARGS` as a subprocess writing to the store in `root`.
+
+    SIGINT is reset to its default in the child: a test run started in the background (`make test &`)
+    inherits SIGINT ignored, and Python then installs no Ctrl-C handler, so Ctrl-C tests could not work.
+    """
     cmd = [sys.executable, "-m", "shapeuq.cli", "run", *args, "--plugin", plugin,
            "--results", str(root), "--quiet"]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def wait_rows(root: Path, n: int, proc: subprocess.Popen, limit: float = 120) -> None:
