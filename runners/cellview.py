@@ -47,7 +47,8 @@ def cell_from_row(row: dict[str, Any], timeout_s: float = 3600.0) -> Cell:
                 scenario=d["scenario"], scenario_label=row["scenario_label"], scenario_params=d["scenario_params"],
                 repetition=d["repetition"], seed=d["seed"], atlas=d["atlas"], timeout_s=timeout_s,
                 metrics=tuple(d["metrics"]), metric_options=d["metrics"], modules=(), reference=row["reference"],
-                atlas_sha256=d.get("atlas_sha256", ""), dataset_version=d.get("dataset_version", "unversioned"))
+                atlas_sha256=d.get("atlas_sha256", ""), dataset_version=d.get("dataset_version", "unversioned"),
+                inputs=d.get("inputs", {}))
     cell = cell.with_key()
     if cell.key != row["key"]:
         raise ValueError(f"cell {row['key'][:12]}: its stored definition gives key {cell.key[:12]}; the store "

@@ -439,3 +439,22 @@ def test_leaderboard_surface_maps_refit_one_row_per_method(discovered, tmp_path,
     w, h = Image.open(path).size
     assert path.name == "toy_surface_maps.png" and w > h  # one row: std and |error| side by side
     assert cellview.pathological_heart("toy") is None and cellview.pathological_heart("synthetic") == "dcm-0"
+
+
+def test_a_cell_that_reads_input_files_is_rebuilt_with_their_digests(tmp_path):
+    """A misfit cell's key holds its misfit file's digest (`Cell.inputs`); rebuilding it from its row keeps it."""
+    from shapeuq.runners.cellview import cell_from_row
+    from shapeuq.runners.result import CellResult
+    from shapeuq.runners.store import Store
+    from shapeuq.runners.suite import Cell
+
+    cell = Cell(suite="t", experiment="toy", method="m", method_label="m", params={}, method_version="1",
+                dataset="d", shape="s0", scenario="sc", scenario_label="sc", scenario_params={}, repetition=0,
+                seed=0, atlas="tiny", timeout_s=10, metrics=(), metric_options={}, modules=(),
+                inputs={"misfit": "0123abcd"}).with_key()
+    with Store(tmp_path) as store:
+        store.write(cell, CellResult(cell.key, "ok", runtime_s=1.0))
+        store.plan("t", [cell], [])
+        (row,) = store.rows(suite="t")
+    rebuilt = cell_from_row(row)
+    assert rebuilt.key == cell.key and rebuilt.inputs == {"misfit": "0123abcd"}
