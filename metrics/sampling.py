@@ -1,9 +1,11 @@
-"""Sampling diagnostics (bulk ESS, rank-normalised split R-hat, ESS per cost) and cost columns.
+"""Sampling diagnostics (bulk and tail ESS, rank-normalised split R-hat, ESS per cost, the
+convergence gate's verdict) and cost columns.
 
 Estimators (named in docs/metrics.md): ArviZ's `ess(method="bulk")` (rank-normalised bulk ESS,
 Vehtari et al. 2021) and `rhat(method="rank")` (rank-normalised split R-hat, the max of the
 bulk and folded versions). The math is `ess_bulk` and `rhat` on arrays (chains, draws, D);
-`sampling` and `cost` are the registered metrics reading a reconstruction's artifacts and diagnostics.
+`sampling` and `cost` are the registered metrics reading a reconstruction's artifacts and diagnostics;
+the gate's thresholds and verdict live in `convergence.py`.
 """
 
 from __future__ import annotations
@@ -53,11 +55,18 @@ def rhat(samples: np.ndarray) -> np.ndarray:
 _SAMPLING_COLUMNS = [
     MetricSpec("ess_bulk_mean", "", "higher", "bulk ESS (ArviZ, rank-normalised), mean over latent dimensions"),
     MetricSpec("ess_bulk_min", "", "higher", "bulk ESS, min over latent dimensions"),
+    MetricSpec("ess_tail_min", "", "higher", "tail ESS (5 % and 95 % quantiles, ArviZ), min over latent dimensions"),
+    MetricSpec("ess_bulk_at_cap", "", "info",
+               "fraction of latent dimensions whose bulk ESS sits at ArviZ's cap N log10 N (a lower bound there)"),
     MetricSpec("rhat_max", "", "target:1", "rank-normalised split R-hat (ArviZ), max over dimensions; >= 2 chains"),
     MetricSpec("ess_per_s", "1/s", "higher", "ess_bulk_mean per second of the method's wall time"),
     MetricSpec("ess_per_grad", "", "higher", "ess_bulk_mean per potential/gradient evaluation"),
     MetricSpec("accept_rate", "", "info", "mean acceptance probability of the sampler"),
     MetricSpec("divergences", "", "lower", "number of divergent transitions"),
+    MetricSpec("tree_depth_saturation", "", "lower", "fraction of NUTS iterations whose tree reached max_tree_depth"),
+    MetricSpec("converged", "", "info",
+               "1 if the chains meet the gate (R-hat <= 1.01, bulk and tail ESS >= 400, no divergence), else 0; "
+               "MCMC only"),
 ]
 
 
@@ -70,7 +79,8 @@ def _wall_time(diagnostics: dict) -> float | None:
 
 @metric("sampling", columns=_SAMPLING_COLUMNS)
 def sampling(shape, observation, reconstruction) -> dict[str, float]:
-    """ESS, R-hat and ESS per cost from `artifacts["latent_samples"]` (chains, draws, D).
+    """ESS, R-hat, ESS per cost and the convergence verdict from `artifacts["latent_samples"]`
+    (chains, draws, D), with `artifacts["zeta2_samples"]` as one more dimension when present.
 
     Not applicable (ObservationError) for methods without latent samples.
     """
@@ -78,19 +88,24 @@ def sampling(shape, observation, reconstruction) -> dict[str, float]:
     samples = reconstruction.artifacts.get("latent_samples")
     if samples is None:
         raise ObservationError("no artifacts['latent_samples']: sampling diagnostics apply to sample-based methods")
-    ess = ess_bulk(samples)
+    from shapeuq.metrics.convergence import chain_diagnostics, unconverged_reason
+
     diag = reconstruction.diagnostics
-    out = {"ess_bulk_mean": float(np.mean(ess)), "ess_bulk_min": float(np.min(ess))}
-    if np.shape(samples)[0] >= 2:
-        out["rhat_max"] = float(np.max(rhat(samples)))
+    draws = samples
+    if reconstruction.artifacts.get("zeta2_samples") is not None:  # zeta^2 inferred jointly: gate it too
+        zeta2 = np.asarray(reconstruction.artifacts["zeta2_samples"], dtype=np.float64)
+        draws = np.concatenate([np.asarray(samples, dtype=np.float64), zeta2.reshape(*zeta2.shape[:2], 1)], axis=-1)
+    out = chain_diagnostics(draws)
     wall = _wall_time(diag)
     if wall is not None and wall > 0:
         out["ess_per_s"] = out["ess_bulk_mean"] / wall
     if diag.get("grad_evals"):
         out["ess_per_grad"] = out["ess_bulk_mean"] / float(diag["grad_evals"])
-    for key in ("accept_rate", "divergences"):
+    for key in ("accept_rate", "divergences", "tree_depth_saturation"):
         if diag.get(key) is not None:
             out[key] = float(diag[key])
+    if diag.get("divergences") is not None:  # an MCMC sampler (i.i.d. draws have no chains to converge)
+        out["converged"] = 0.0 if unconverged_reason(out) else 1.0
     return out
 
 
