@@ -6,6 +6,10 @@ the prior), a correct sampler's posterior draws and z* are exchangeable. Two che
 - SBC (Talts et al. 2018): along each of the prior's leading principal directions u_j, the rank
   of u_j . z* among L evenly thinned posterior draws is uniform on 0..L over replicates
   (`sbc_ranks`; pooled over cells and tested by `sbc_uniformity`, a chi-square test on B bins).
+- Expected coverage of the predictive: at each evaluation point the truth's rank among the
+  predictive's S samples is uniform on 0..S, so the mean distance of that rank from the centre has
+  a known expectation; its excess per replicate (`coverage_excess`) has mean 0 over replicates,
+  tested by `expected_coverage_test` (a t-test over the independent replicates).
 - The ECE floor: all points of one replicate share one latent error, so even a perfect sampler's
   single-replicate ECE is not 0. Scoring the predictive against one of its own held-out draws
   (truth := S(x, z_m), predictive := the other draws) gives that floor (`ece_floor`).
@@ -16,15 +20,16 @@ Exact definitions: docs/metrics.md.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import chisquare
+from scipy.stats import chisquare, ttest_1samp
 
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.types import ObservationError, Predictive
 from shapeuq.metrics.calibration import (DEFAULT_MAX_POINTS, achieved_coverage, concat_predictives, ece,
                                          evaluation_points)
 
-SBC_DIRECTIONS = 4  # the prior's leading principal directions ranked (the atlas-* shapes carry them)
-SBC_DRAWS = 19  # L: ranks 0..19, 20 equally likely values under calibration
+SBC_DIRECTIONS = 8  # the prior's leading principal directions ranked (the atlas-* shapes carry them)
+SBC_DRAWS = 99  # L: ranks 0..99, 100 equally likely values under calibration
+SBC_BINS = 10  # groups of 10 rank values in the pooled chi-square test
 FLOOR_HOLDOUTS = 8
 
 
@@ -43,7 +48,7 @@ def sbc_ranks(draws: np.ndarray, truth: np.ndarray, directions: np.ndarray) -> n
     return (proj_draws < proj_truth[None, :]).sum(axis=0)
 
 
-def sbc_uniformity(ranks: np.ndarray, n_draws: int = SBC_DRAWS, bins: int = 4) -> tuple[np.ndarray, float]:
+def sbc_uniformity(ranks: np.ndarray, n_draws: int = SBC_DRAWS, bins: int = SBC_BINS) -> tuple[np.ndarray, float]:
     """(counts per bin, chi-square p-value) of ranks in 0..n_draws against the uniform distribution.
 
     The n_draws + 1 rank values are split into `bins` groups of (nearly) equal size; expected counts
@@ -58,6 +63,49 @@ def sbc_uniformity(ranks: np.ndarray, n_draws: int = SBC_DRAWS, bins: int = 4) -
     counts = np.array([np.sum((r >= lo) & (r < hi)) for lo, hi in zip(edges[:-1], edges[1:])])
     expected = len(r) * np.diff(edges) / (n_draws + 1)
     return counts, float(chisquare(counts, expected).pvalue)
+
+
+def central_rank_distance(samples: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """|2 r_k - S| / (S + 1) per point, r_k the truth's rank among the S samples (ties count half).
+
+    Under exchangeability r_k is uniform on 0..S, so this has mean `central_rank_expectation(S)`;
+    truths far out in the predictive's tails (too narrow a predictive) make it larger.
+    """
+    x = np.asarray(samples, dtype=np.float64)
+    y = np.asarray(truth, dtype=np.float64).reshape(-1)
+    if x.ndim != 2 or x.shape[1] != len(y):
+        raise ValueError(f"samples must be (S, K) for K = {len(y)} truths, got {x.shape}")
+    rank = (x < y).sum(axis=0) + 0.5 * (x == y).sum(axis=0)
+    return np.abs(2 * rank - len(x)) / (len(x) + 1)
+
+
+def central_rank_expectation(n_samples: int) -> float:
+    """E|2 r - S| / (S + 1) for r uniform on 0..S (exact)."""
+    s = int(n_samples)
+    r = np.arange(s + 1)
+    return float(np.mean(np.abs(2 * r - s)) / (s + 1))
+
+
+def coverage_excess(samples: np.ndarray, truth: np.ndarray) -> float:
+    """E0 - mean_k |2 r_k - S| / (S + 1): 0 in expectation for a calibrated predictive, > 0 when it
+    is too wide (truths near its centre), < 0 when too narrow. It is the signed area between the
+    rank-based coverage curve and a calibrated one, int_0^1 (AC(q) - AC_0(q)) dq, AC_0(q) = q up to
+    the discreteness of S samples."""
+    return central_rank_expectation(len(samples)) - float(np.mean(central_rank_distance(samples, truth)))
+
+
+def expected_coverage_test(excess: np.ndarray) -> tuple[float, float]:
+    """(mean, two-sided p-value) of a t-test that the replicates' `coverage_excess` has mean 0.
+
+    Replicates are independent (one truth each); the points within one are not, so the test runs
+    over replicates, never over points.
+    """
+    e = np.asarray(excess, dtype=np.float64).reshape(-1)
+    if len(e) < 3:
+        raise ValueError(f"the expected-coverage test needs at least 3 replicates, got {len(e)}")
+    if np.all(e == e[0]):
+        return float(e[0]), (1.0 if e[0] == 0 else 0.0)
+    return float(e.mean()), float(ttest_1samp(e, 0.0).pvalue)
 
 
 def ece_floor(predictive: Predictive, holdouts: int = FLOOR_HOLDOUTS) -> float:
@@ -76,28 +124,32 @@ def ece_floor(predictive: Predictive, holdouts: int = FLOOR_HOLDOUTS) -> float:
       for j in range(SBC_DIRECTIONS)],
     MetricSpec("ece_floor", "", "info",
                "ECE against one of the predictive's own held-out draws: the Monte Carlo floor of one replicate's ECE"),
+    MetricSpec("coverage_excess", "", "target:0",
+               "expected coverage excess at the mesh nodes: 0 in expectation when calibrated, > 0 too wide, < 0 too narrow"),
 ])
 def control(shape, observation, reconstruction, *, max_points: int | None = DEFAULT_MAX_POINTS,
             resolution: int | None = None, seed: int = 0) -> dict[str, float]:
-    """SBC ranks (needs z* in the shape's params and latent draws) and the ECE floor at the
-    `calibration` metric's mesh nodes (same options, same points)."""
+    """SBC ranks (needs z* in the shape's params and latent draws), the ECE floor and the coverage
+    excess at the `calibration` metric's mesh nodes (same options, same points)."""
     del observation
     out: dict[str, float] = {}
     params = getattr(shape, "params", {}) or {}
     latents = reconstruction.artifacts.get("latent_samples")
     n_draws = int(np.prod(np.shape(latents)[:-1])) if latents is not None and np.ndim(latents) >= 2 else 0
     if "latent" in params and n_draws >= SBC_DRAWS:  # fewer draws than L: no SBC ranks, the floor still
-        directions = np.asarray(params["sbc_directions"])
+        directions = np.asarray(params["sbc_directions"])[:SBC_DIRECTIONS]
         ranks = sbc_ranks(thinned(latents, SBC_DRAWS), params["latent"], directions)
         out.update({f"sbc_rank_pc{j + 1}": int(r) for j, r in enumerate(ranks)})
-    preds = []
+    preds, truths = [], []
     for s in reconstruction.covers:
-        pts, _ = evaluation_points(shape, reconstruction, s, "mesh_nodes", max_points=max_points,
+        pts, y = evaluation_points(shape, reconstruction, s, "mesh_nodes", max_points=max_points,
                                    resolution=resolution, seed=seed)
         preds.append(reconstruction.predictive(pts, s))
+        truths.append(y)
     pooled = concat_predictives(preds) if preds else None
     if pooled is not None and pooled.samples is not None and len(pooled.samples) >= 3:
         out["ece_floor"] = ece_floor(pooled)
+        out["coverage_excess"] = coverage_excess(pooled.samples, np.concatenate(truths))
     if not out:
         raise ObservationError("control scores need latent draws and z* (dataset atlas-*) or a sampled predictive")
     return out

@@ -44,8 +44,8 @@ def test_sbc_ranks_of_exchangeable_draws_are_uniform_and_of_biased_ones_are_not(
     dirs = np.eye(3)[:2]
     good = [sbc_ranks(rng.normal(size=(19, 3)), rng.normal(size=3), dirs) for _ in range(1000)]
     bad = [sbc_ranks(rng.normal(scale=0.5, size=(19, 3)), rng.normal(size=3), dirs) for _ in range(1000)]
-    assert sbc_uniformity(np.concatenate(good))[1] > 1e-3
-    assert sbc_uniformity(np.concatenate(bad))[1] < 1e-6  # too narrow a posterior piles ranks at the ends
+    assert sbc_uniformity(np.concatenate(good), n_draws=19, bins=4)[1] > 1e-3
+    assert sbc_uniformity(np.concatenate(bad), n_draws=19, bins=4)[1] < 1e-6  # too narrow a posterior piles ranks at the ends
 
 
 def _coverage_by_hand(samples, truth, q):
