@@ -26,7 +26,7 @@ from shapeuq.core.types import Context, Observation
 from shapeuq.methods.deepsdf.map_method import CODE_DRAWS
 from shapeuq.methods.deepsdf.posterior import (JointNoisePosterior, TorchPosterior, prior_factor,
                                                zeta2_from_unconstrained, zeta2_to_unconstrained)
-from shapeuq.methods.mcmc_common import LatentParams, LatentPosteriorMethod
+from shapeuq.methods.latent_method import LatentParams, LatentPosteriorMethod
 
 WEIGHTS = ("equal", "evidence")
 
@@ -99,7 +99,7 @@ def laplace_components(posterior: TorchPosterior, z_maps: np.ndarray, infer_nois
 class LaplaceParams(LatentParams):
     """n_maps Adam MAPs (map_steps, map_lr) from `init` draws ("data" or "prior"); `samples` draws
     from the mixture; weights "equal" (paper) or "evidence"; the posterior and predictive settings
-    of `mcmc_common.LatentParams`."""
+    of `latent_method.LatentParams`."""
 
     n_maps: int = param(20, minimum=1)
     map_steps: int = param(300, minimum=1)
@@ -126,7 +126,7 @@ class Laplace(LatentPosteriorMethod):
         import torch
 
         from shapeuq.methods.deepsdf.map_method import fit_map, initial_codes
-        from shapeuq.methods.mcmc_common import draws_reconstruction, misfit_for, split_noise
+        from shapeuq.methods.latent_method import draws_reconstruction, misfit_for, split_noise
 
         p = self.params
         atlas = context.atlas

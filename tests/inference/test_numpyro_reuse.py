@@ -3,8 +3,8 @@ sampler, and a refit adds no memory mappings (what exhausted long-lived workers'
 
 import numpy as np
 
-from shapeuq.methods import mcmc_numpyro
-from shapeuq.methods.mcmc_numpyro import run_numpyro
+from shapeuq.methods import numpyro_engine
+from shapeuq.methods.numpyro_engine import Kernel, Schedule, run_numpyro
 from shapeuq.runners.worker import map_count
 
 
@@ -20,14 +20,14 @@ def test_reused_sampler_gives_a_fresh_samplers_numbers_and_no_new_mappings():
     rng = np.random.default_rng(0)
     init = rng.normal(size=(2, 3)).astype(np.float32)
     datasets = [(jnp.asarray(rng.normal(loc=i, size=(10, 3)), jnp.float32),) for i in range(3)]
-    opts = dict(kernel="nuts", warmup=30, samples=40, seed=4, max_tree_depth=4)
+    opts = dict(kernel=Kernel("nuts", max_tree_depth=4), schedule=Schedule(30, 40), seed=4)
     fresh = [run_numpyro(potential, init, data=d, **opts) for d in datasets]
     key = ("test-reuse", 10)
     reused = [run_numpyro(potential, init, data=datasets[0], reuse=key, **opts)]
     before = map_count()
     reused += [run_numpyro(potential, init, data=d, reuse=key, **opts) for d in datasets[1:]]
     growth = map_count() - before
-    assert sum(k[0] == key for k in mcmc_numpyro._SAMPLERS) == 1
+    assert sum(k[0] == key for k in numpyro_engine._SAMPLERS) == 1
     for a, b in zip(fresh, reused):
         np.testing.assert_array_equal(a.samples, b.samples)
         assert a.grad_evals == b.grad_evals and a.step_size == b.step_size
@@ -44,7 +44,7 @@ def test_other_sizes_and_settings_get_their_own_programs():
     small = (jnp.ones((5, 3), jnp.float32),)
     large = (jnp.ones((8, 3), jnp.float32),)
     key = ("test-sizes",)
-    run_numpyro(potential, init, data=small, reuse=key, warmup=5, samples=5)
-    run_numpyro(potential, init, data=large, reuse=key, warmup=5, samples=5)
-    run_numpyro(potential, init, data=large, reuse=key, warmup=5, samples=6)
-    assert sum(k[0] == key for k in mcmc_numpyro._SAMPLERS) == 3
+    run_numpyro(potential, init, data=small, reuse=key, schedule=Schedule(5, 5))
+    run_numpyro(potential, init, data=large, reuse=key, schedule=Schedule(5, 5))
+    run_numpyro(potential, init, data=large, reuse=key, schedule=Schedule(5, 6))
+    assert sum(k[0] == key for k in numpyro_engine._SAMPLERS) == 3

@@ -11,7 +11,8 @@ import pytest
 from shapeuq.core.types import Context
 from shapeuq.methods.laplace import Laplace, laplace_components
 from shapeuq.methods.deepsdf.posterior import TorchPosterior
-from shapeuq.methods.mcmc_numpyro import HMCNumPyro, NUTSNumPyro, WarmNUTSNumPyro, run_numpyro
+from shapeuq.methods.mcmc_numpyro import HMCNumPyro, NUTSNumPyro, WarmNUTSNumPyro
+from shapeuq.methods.numpyro_engine import Kernel, Schedule, run_numpyro
 from shapeuq.methods.mcmc_pyro import HMCPyro, NUTSPyro, run_pyro
 
 Z_MAX = 4.5  # max |z-score| over all checked statistics (64-128 of them at once)
@@ -75,7 +76,7 @@ def test_numpyro_64d_correlated_gaussian(gauss64, kernel):
 
     mean, cov, prec, init = gauss64
     p, m = jnp.asarray(prec, jnp.float32), jnp.asarray(mean, jnp.float32)
-    res = run_numpyro(lambda z: 0.5 * (z - m) @ p @ (z - m), init, kernel=kernel, warmup=150, samples=250, seed=1)
+    res = run_numpyro(lambda z: 0.5 * (z - m) @ p @ (z - m), init, Kernel(kernel), Schedule(150, 250), seed=1)
     assert res.samples.shape == (2, 250, 64)
     assert_gaussian(res.samples, mean, cov)
     assert 0.6 < res.accept_rate < 0.99 and res.divergences == 0
@@ -86,8 +87,8 @@ def test_numpyro_same_seed_same_numbers(gauss64):
 
     mean, cov, prec, init = gauss64
     p = jnp.asarray(prec, jnp.float32)
-    a = run_numpyro(lambda z: 0.5 * z @ p @ z, init, kernel="hmc", warmup=10, samples=5, seed=3)
-    b = run_numpyro(lambda z: 0.5 * z @ p @ z, init, kernel="hmc", warmup=10, samples=5, seed=3)
+    a = run_numpyro(lambda z: 0.5 * z @ p @ z, init, Kernel("hmc"), Schedule(10, 5), seed=3)
+    b = run_numpyro(lambda z: 0.5 * z @ p @ z, init, Kernel("hmc"), Schedule(10, 5), seed=3)
     np.testing.assert_array_equal(a.samples, b.samples)
 
 
@@ -165,7 +166,7 @@ def test_compilation_cache_is_locked_and_bounded(tmp_path):
     later plain call (a fit) keeps it."""
     import jax
 
-    from shapeuq.methods.mcmc_numpyro import enable_compilation_cache
+    from shapeuq.methods.numpyro_engine import enable_compilation_cache
 
     enable_compilation_cache()
     assert jax.config.jax_compilation_cache_dir
