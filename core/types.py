@@ -243,6 +243,11 @@ class Reconstruction(abc.ABC):
         if len(pred) != len(pts):  # metrics would broadcast or misalign it silently
             raise ValueError(f"{type(self).__name__}._predictive returned {len(pred)} values for {len(pts)} "
                              f"points of surface {SURFACES[s]!r}; it must return one per query point")
+        bad = ~np.isfinite(pred.std)
+        if bad.any():  # a metric would score it (a NaN std is never below a threshold): refuse it here
+            raise ValueError(f"{type(self).__name__}._predictive returned a non-finite std ({pred.std[bad][0]}) at "
+                             f"{int(bad.sum())} of {len(pts)} points of surface {SURFACES[s]!r}; the predictive "
+                             "std must be finite")
         if key is not None:
             pred.freeze()
             cached[key] = pred
@@ -289,6 +294,13 @@ class Reconstruction(abc.ABC):
         if key not in memo:
             memo[key] = compute()
         return memo[key]
+
+    def field_draws(self, points: np.ndarray, surfaces: tuple[int, ...], n: int) -> np.ndarray | None:
+        """Joint draws of the signed distance fields: (S <= n, K, len(surfaces)) at points (K, 3) mm,
+        each draw one shape (a whole-shape quantity such as a volume needs them; a Predictive's
+        samples need not be joint, e.g. when they carry per-point noise). None (the default): no
+        shape draws, as for a point estimate or a marginal Gaussian predictive."""
+        return None
 
     @abc.abstractmethod
     def _predictive(self, points: np.ndarray, surface: int) -> Predictive:

@@ -69,6 +69,19 @@ class ReferenceReconstruction(Reconstruction):
         v, f = self._truth.mesh(surface)
         return v.copy(), f.copy()
 
+    def field_draws(self, points: np.ndarray, surfaces: tuple[int, ...], n: int) -> np.ndarray:
+        """Shape draws f* - c_i: the truth's level sets at levels c_i ~ N(e, (sigma * std_factor)^2),
+        e ~ N(0, sigma^2) once per surface (seeded by the cell and the surface, not the points).
+        A volume is monotone in the level, so the truth (level 0) is distributed like a draw for
+        the oracle (its volume intervals are calibrated) and too far out for `overconfident`."""
+        truth = np.stack([self._truth.sdf(points, s) for s in surfaces], axis=-1)
+        levels = []
+        for s in surfaces:
+            rng = np.random.default_rng(np.random.SeedSequence([self._seed_word, s, len(SURFACES)]))
+            offset = self._sigma * rng.standard_normal()
+            levels.append(offset + self._sigma * self._factor * rng.standard_normal(min(int(n), self._n)))
+        return truth[None] - np.stack(levels, axis=-1)[:, None, :]
+
 
 class _Reference(Method):
     Params = ReferenceParams

@@ -82,6 +82,13 @@ class LatentReconstruction(Reconstruction):
             scale = np.sqrt(v)[None, :]
         return Predictive(samples=sdf + scale * rng.standard_normal(sdf.shape))
 
+    def field_draws(self, points: np.ndarray, surfaces: tuple[int, ...], n: int) -> np.ndarray:
+        """The atlas SDF of at most n latent draws, evenly spaced over the samples (the shape
+        posterior: no observation noise or misfit field), (S, K, len(surfaces)); a MAP gives one."""
+        z = self.z_samples[None] if self.is_point else self.z_samples
+        z = z[np.unique(np.linspace(0, len(z) - 1, min(int(n), len(z))).round().astype(int))]
+        return self.atlas.sdf_mm_numpy(points, z)[..., list(surfaces)].astype(np.float64)
+
     def _fit_rms(self) -> float:
         """rho of the misfit model: RMS residual of the posterior mean at the observed points (cached)."""
         if self._rho is None:
