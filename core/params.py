@@ -170,7 +170,7 @@ def _typed(default: Any, val: Any) -> tuple[Any, str | None]:
         return (val, None) if isinstance(val, bool) else (val, f"must be true or false, got {val!r}")
     if isinstance(default, numbers.Real):
         if not _is_number(val):
-            return val, f"must be a number, got {val!r}"
+            return val, f"must be {'an integer' if isinstance(default, numbers.Integral) else 'a number'}, got {val!r}"
         if isinstance(default, numbers.Integral):
             if not float(val).is_integer():
                 return val, f"must be an integer, got {val!r}"

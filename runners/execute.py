@@ -5,12 +5,18 @@ worker that dies is replaced and its cell retried once; a worker whose memory ma
 kernel's limit is replaced between cells), so they give identical rows. Only this process
 writes the store, one transaction per finished cell; Ctrl-C kills the workers and leaves
 every finished cell in the store.
+
+A cell is run again when it has no `ok` row, when a metric function that scored its row has
+changed since (`result.metric_versions`, recorded in the row's versions), or when an array file of
+its row is missing or truncated (`Store.damaged`). `exit_code` turns a run's counts into the
+status of `shapeuq run`.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import sqlite3
 import subprocess
 import sys
 import threading
@@ -22,13 +28,21 @@ from typing import Any, Callable, Iterable
 
 from shapeuq.core import registry as core
 from shapeuq.core.status import Status
-from shapeuq.runners.result import CellResult, now
-from shapeuq.runners.store import Store
+from shapeuq.runners.result import CellResult, metric_versions, now, stale_metrics
+from shapeuq.runners.store import Store, StoreError
 from shapeuq.runners.suite import Cell, canonical_json
 from shapeuq.runners.worker import WorkerProcess, cpu_slots, recycle_limit
 
 log = logging.getLogger(__name__)
 OnResult = Callable[[Cell, CellResult], None]
+EXIT_OK = 0
+EXIT_CELLS_NOT_OK = 3  # `shapeuq run`: some cell failed or timed out (errors of the command itself exit 2)
+
+
+def exit_code(counts: dict[Status, int]) -> int:
+    """The exit status of a run with these counts: 3 when any cell failed or timed out, else 0
+    (skipped cells were refused on purpose: the method cannot take them or is unavailable)."""
+    return EXIT_CELLS_NOT_OK if counts.get(Status.FAILED, 0) or counts.get(Status.TIMEOUT, 0) else EXIT_OK
 
 
 def default_jobs() -> int:
@@ -38,9 +52,14 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
-def timeout_result(cell: Cell) -> CellResult:
-    return CellResult.empty(cell, Status.TIMEOUT, f"cell exceeded its time limit of {cell.timeout_s:g} s; "
-                                                  "the worker was killed (raise timeout_s in the suite to allow more)")
+def timeout_result(cell: Cell, worker: WorkerProcess) -> CellResult:
+    """The row of a cell whose (killed) worker ran past its time limit: when it started, how long it
+    ran, what it printed."""
+    result = CellResult.empty(cell, Status.TIMEOUT, f"cell exceeded its time limit of {cell.timeout_s:g} s; "
+                                                    "the worker was killed (raise timeout_s in the suite to allow more)",
+                              started_at=worker.started_at, runtime_s=worker.elapsed())
+    result.log = worker.left_log
+    return result
 
 
 class Attempts:
@@ -52,13 +71,17 @@ class Attempts:
     def __init__(self) -> None:
         self.first_death: dict[str, str] = {}
 
-    def died(self, cell: Cell, reason: str) -> CellResult | None:
-        """None: retry the cell; else its final `failed` result (it died twice)."""
+    def died(self, cell: Cell, reason: str, worker: WorkerProcess) -> CellResult | None:
+        """None: retry the cell; else its final `failed` result (it died twice), with the start,
+        duration and output of the second attempt in `worker` (killed)."""
         if cell.key not in self.first_death:
             self.first_death[cell.key] = reason
             log.warning("worker died running cell %s (%s); retrying it once in a fresh worker", cell.key, reason)
             return None
-        return self.finish(cell, CellResult.empty(cell, Status.FAILED, reason))
+        result = CellResult.empty(cell, Status.FAILED, reason, started_at=worker.started_at,
+                                  runtime_s=worker.elapsed())
+        result.log = worker.left_log
+        return self.finish(cell, result)
 
     def finish(self, cell: Cell, result: CellResult) -> CellResult:
         """The result to record (marked as retried if it came from a second attempt)."""
@@ -153,9 +176,9 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int |
                         if w.worn_out(limit):
                             pending.forget(workers.index(_recycle(workers, w, limit)))
                     elif kind == "died":
-                        final = attempts.died(cell, payload)
                         fresh = _replace(workers, w)
                         pending.forget(workers.index(fresh))
+                        final = attempts.died(cell, payload, w)
                         if final is not None:
                             on_result(cell, final)
                             continue
@@ -167,7 +190,7 @@ def run_local(cells: list[Cell], on_result: OnResult, jobs: int, max_maps: int |
                 elif time.monotonic() >= w.deadline:
                     cell = w.cell
                     w.kill()
-                    on_result(cell, attempts.finish(cell, timeout_result(cell)))
+                    on_result(cell, attempts.finish(cell, timeout_result(cell, w)))
                     pending.forget(workers.index(_replace(workers, w)))
     finally:
         for w in workers:
@@ -207,9 +230,9 @@ def _drop_thread_worker(stop: bool = False) -> None:
         worker.stop() if stop else worker.kill()
 
 
-def _attempt(cell: Cell) -> tuple[str, CellResult | str]:
+def _attempt(cell: Cell) -> tuple[str, CellResult | str, WorkerProcess]:
     """Run the cell once in this thread's worker: ("result", CellResult), ("died", reason) or
-    ("timeout", CellResult)."""
+    ("timeout", CellResult), with the worker that ran it."""
     worker = _thread_worker()
     try:
         worker.submit(cell)
@@ -222,13 +245,13 @@ def _attempt(cell: Cell) -> tuple[str, CellResult | str]:
         if ready:
             kind, payload = worker.receive()
             if kind == "result":
-                return "result", payload
+                return "result", payload, worker
             if kind == "died":
                 _drop_thread_worker()
-                return "died", payload
+                return "died", payload, worker
         elif time.monotonic() >= worker.deadline:
             _drop_thread_worker()
-            return "timeout", timeout_result(cell)
+            return "timeout", timeout_result(cell, worker), worker
 
 
 def run_isolated(cell: Cell, max_maps: int | None = None) -> CellResult:
@@ -239,14 +262,13 @@ def run_isolated(cell: Cell, max_maps: int | None = None) -> CellResult:
     """
     attempts = Attempts()
     while True:
-        kind, payload = _attempt(cell)
+        kind, payload, worker = _attempt(cell)
         if kind == "died":
-            final = attempts.died(cell, payload)
+            final = attempts.died(cell, payload, worker)
             if final is None:
                 continue
             return final
         if kind == "result":
-            worker = _THREAD.worker
             if worker.worn_out(recycle_limit(max_maps)):
                 log.info("recycling worker %d after %d cells: %s memory mappings", worker.proc.pid,
                          worker.cells_done, worker.maps)
@@ -405,7 +427,9 @@ class Progress:
 def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
              scheduler: str | None = None, fresh: bool = False, quiet: bool = False,
              max_maps: int | None = None) -> dict[Status, int]:
-    """Run the cells not already `ok` (all with fresh) and write each result; return status counts.
+    """Run the cells not already `ok` and current (all with fresh) and write each result; return
+    status counts. Current: no metric function that scored the row changed since, and its array
+    files are intact.
 
     Cells of unavailable methods are recorded as `skipped` with the reason, without running.
     `max_maps` overrides the memory mappings at which a worker is recycled (`worker.recycle_limit`).
@@ -415,8 +439,9 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     jobs = jobs or default_jobs()
     store.acquire()  # one runner per results directory (a second gets StoreBusy); released in the finally
     store.plan(suite, cells, metric_columns(cells))
-    done = store.statuses()
-    to_run = [c for c in cells if fresh or done.get(c.key) != Status.OK]
+    code = metric_versions(sorted({m for c in cells for m in c.metrics}), core.METRIC_FUNCTIONS)
+    current = {c.key: {k: code[k] for k in (f"metric.{m}" for m in c.metrics)} for c in cells}
+    to_run = cells if fresh else _to_run(cells, store, suite, current)
     progress = Progress(len(to_run), quiet, already=len(cells) - len(to_run), jobs=jobs)
     t0 = time.monotonic()
     run_id = store.start_run(suite=suite, started_at=now(),
@@ -424,6 +449,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
                              planned=len(cells), computed=0, outcome="running")
 
     def on_result(cell: Cell, result: CellResult) -> None:
+        result.versions.update(current[cell.key])  # the metric code this row is scored with
         store.write(cell, result)
         progress.update(result.status, cell, result.error)
 
@@ -443,7 +469,35 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
         outcome = "complete"
     finally:
         progress.close()
-        store.finish_run(run_id, finished_at=now(), computed=sum(progress.counts.values()),
-                         wall_s=time.monotonic() - t0, outcome=outcome)
-        store.release()
+        try:
+            store.finish_run(run_id, finished_at=now(), computed=sum(progress.counts.values()),
+                             wall_s=time.monotonic() - t0, outcome=outcome)
+        except (sqlite3.Error, StoreError) as exc:  # e.g. the disk that stopped the run is still full
+            if outcome == "complete":
+                raise
+            log.warning("could not record the end of run %d in %s: %s", run_id, store.path, exc)
+        finally:
+            store.release()
     return {s: progress.counts[s] for s in Status}
+
+
+def _to_run(cells: list[Cell], store: Store, suite: str, current: dict[str, dict[str, str]]) -> list[Cell]:
+    """The cells without a current `ok` row: none yet, scored by metric code that has changed
+    since, or with missing or truncated array files (each reason logged with its count)."""
+    recorded = store.versions(Status.OK)
+    damaged = store.damaged(suite=suite)
+    stale: Counter[str] = Counter()
+    out = []
+    for c in cells:
+        if c.key not in recorded:
+            out.append(c)
+        elif c.key in damaged:
+            log.warning("cell %s (%s) is recomputed: %s", c.key, cell_name(c), damaged[c.key])
+            out.append(c)
+        elif changed := stale_metrics(recorded[c.key], current[c.key]):
+            stale.update(changed)
+            out.append(c)
+    if stale:
+        log.warning("recomputing the cells scored by metric functions whose code changed since: %s",
+                    ", ".join(f"{name} ({n} cells)" for name, n in sorted(stale.items())))
+    return out

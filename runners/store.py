@@ -8,12 +8,20 @@ one cell can serve several suites; a cell that replaces another in the same slot
 method version bump, drops the old one from the plan), `columns` (metric column unit/direction
 for the leaderboard) and `runs` (provenance of each `shapeuq run`; a run whose process died
 is marked `killed` with the wall time up to its last written cell).
+
+A store opened for reading (`create=False`: status, export, publish) sees one snapshot, taken when
+it opens, however long it reads while a run writes; in a directory it cannot write it opens
+immutable. Damage is reported, never papered over: a truncated database is refused on opening,
+before anything is written (`StoreDamaged`), array files that are missing or truncated are named
+by `damaged()` (a rerun recomputes those cells), and a disk that fills up stops the run with
+`StoreFull`, leaving no half-written row or array behind.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import fcntl
 import hashlib
 import json
@@ -22,6 +30,7 @@ import socket
 import sqlite3
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -36,7 +45,7 @@ CELL_COLUMNS = (
     "key", "suite", "experiment", "method", "method_label", "params", "dataset", "shape",
     "scenario", "scenario_label", "scenario_params", "repetition", "status", "metrics",
     "diagnostics", "artifacts", "runtime_s", "error", "versions", "host", "started_at",
-    "finished_at", "reference", "definition",
+    "finished_at", "reference", "definition", "log",
 )
 JSON_COLUMNS = ("params", "scenario_params", "metrics", "diagnostics", "artifacts", "versions", "definition")
 SCHEMA = f"""
@@ -48,7 +57,7 @@ CREATE TABLE IF NOT EXISTS cells (
     status TEXT NOT NULL CHECK (status IN ({", ".join(repr(s.value) for s in Status)})),
     metrics TEXT NOT NULL, diagnostics TEXT NOT NULL, artifacts TEXT NOT NULL, runtime_s REAL,
     error TEXT, versions TEXT NOT NULL, host TEXT, started_at TEXT, finished_at TEXT,
-    reference INTEGER NOT NULL DEFAULT 0, definition TEXT NOT NULL DEFAULT '{{}}'
+    reference INTEGER NOT NULL DEFAULT 0, definition TEXT NOT NULL DEFAULT '{{}}', log TEXT
 );
 CREATE INDEX IF NOT EXISTS cells_experiment ON cells (experiment, method_label);
 CREATE TABLE IF NOT EXISTS suite_cells (suite TEXT NOT NULL, key TEXT NOT NULL, position INTEGER,
@@ -82,6 +91,59 @@ class StoreBusy(StoreError):
     """Another runner holds the results directory."""
 
 
+class StoreDamaged(StoreError):
+    """The database file is damaged (e.g. truncated); nothing was written to it."""
+
+
+class StoreFull(StoreError):
+    """The disk of the results directory filled up; the run stopped before recording the cell."""
+
+
+SQLITE_MAGIC = b"SQLite format 3\x00"
+DISK_FULL = (errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC))
+
+
+def database_problem(path: Path) -> str | None:
+    """Why the SQLite file at `path` is truncated (its header's page count says it is longer than it
+    is, or it is shorter than a header), or None. Reads 100 bytes; no SQLite involved."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(100)
+    if size == 0:
+        return "the file is empty (0 bytes)"
+    if not head.startswith(SQLITE_MAGIC[:len(head)]):
+        return None  # not an SQLite file at all: the open reports that
+    if len(head) < 100:
+        return f"the file has {size} bytes, less than an SQLite header"
+    page_size = int.from_bytes(head[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(head[28:32], "big")
+    header_valid = head[24:28] == head[92:96] and pages > 0  # the in-header size is trusted only then
+    if header_valid and size < pages * page_size:
+        return f"the file has {size} bytes, but its header says {pages} pages of {page_size} bytes ({pages * page_size} bytes)"
+    return None
+
+
+def array_problem(path: Path) -> str | None:
+    """Why the array file at `path` cannot be read (missing, or not a complete .npz), or None. Reads the
+    zip directory at the end of the file only, so that a check of every array stays cheap."""
+    if not path.is_file():
+        return f"array file {path} is missing"
+    try:
+        with zipfile.ZipFile(path) as zf:
+            if "array.npy" not in zf.namelist():
+                return f"array file {path} holds no array"
+    except (zipfile.BadZipFile, OSError) as exc:
+        return f"array file {path} is truncated or damaged ({exc})"
+    return None
+
+
+def _disk_full(exc: BaseException) -> bool:
+    if isinstance(exc, OSError):
+        return exc.errno in DISK_FULL
+    return isinstance(exc, sqlite3.OperationalError) and "full" in str(exc).lower()
+
+
 def cell_slot(experiment: str, method_label: str, shape: str, scenario_label: str, repetition: int) -> str:
     """A cell's place in a suite's grid; a new key in the same slot supersedes the old one."""
     return json.dumps([experiment, method_label, shape, scenario_label, int(repetition)], separators=(",", ":"))
@@ -112,6 +174,10 @@ class Store:
         if create and not writable:
             raise StoreError(f"results directory {self.root} is not writable; make it writable "
                              f"(chmod u+w {self.root}) or give --results a directory you can write to")
+        if self.path.exists():
+            problem = database_problem(self.path)
+            if problem is not None:
+                raise self._damaged(problem)
         try:
             if writable:
                 self.db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
@@ -119,19 +185,55 @@ class Store:
                 self.db.execute("PRAGMA synchronous=NORMAL")
                 self.db.executescript(SCHEMA)
                 self._migrate()
-            else:  # reading a store in a read-only directory (status, export, publish)
-                self.db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True,
-                                          timeout=60, isolation_level=None)
+            else:  # reading a store in a directory this process cannot write (status, export, publish)
+                self.db = self._open_read_only()
+            if not create:  # a reader: every read below sees the store as it is now (one snapshot)
+                self.db.execute("BEGIN")
                 self.db.execute("SELECT COUNT(*) FROM cells").fetchone()
-        except sqlite3.Error as exc:
+        except sqlite3.DatabaseError as exc:
+            if "malformed" in str(exc) or "corrupt" in str(exc):
+                raise self._damaged(str(exc)) from None
             raise StoreError(f"cannot open the results store {self.path} ({exc}); check that it is a "
                              "shapeuq results.sqlite and that its directory is writable, or give "
                              "--results another directory") from None
 
+    def _damaged(self, problem: str) -> StoreDamaged:
+        p = self.path
+        return StoreDamaged(
+            f"results store {p} is damaged: {problem}; nothing was written to it. To recover: restore it "
+            f"from a backup; or salvage its rows with `sqlite3 {p} .recover | sqlite3 {p}.recovered` and put "
+            f"{p}.recovered in its place; or move it away (`mv {p} {p}.damaged`) and run the suite again "
+            f"(every cell is recomputed; the arrays under {self.root / 'arrays'} are reused)")
+
+    def _open_read_only(self) -> sqlite3.Connection:
+        """A read-only connection for a directory this process cannot write. SQLite reads a WAL
+        database read-only only while its -shm file exists (it cannot create one here), so without
+        it the file is opened immutable, which is exact once no log is left to apply (a run that
+        closed normally leaves none)."""
+        uri = self.path.resolve().as_uri()
+        wal = Path(f"{self.path}-wal")
+        db = None
+        try:
+            db = sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=60, isolation_level=None)
+            db.execute("SELECT COUNT(*) FROM cells").fetchone()
+            return db
+        except sqlite3.OperationalError:
+            if db is not None:
+                db.close()
+            if wal.exists() and wal.stat().st_size > 0:
+                raise StoreError(
+                    f"cannot read the results store {self.path} read-only: its write-ahead log {wal} holds "
+                    "results not yet in the database, and this directory cannot be written to apply them; "
+                    f"open it once with write access (e.g. `shapeuq status --results {self.root}` as its "
+                    "owner) or copy the directory somewhere writable") from None
+        db = sqlite3.connect(f"{uri}?mode=ro&immutable=1", uri=True, isolation_level=None)
+        db.execute("SELECT COUNT(*) FROM cells").fetchone()
+        return db
+
     def _migrate(self) -> None:
         """Add the columns of newer versions to a store written by an older one."""
         for table, column, decl in (("cells", "definition", "TEXT NOT NULL DEFAULT '{}'"),
-                                    ("suite_cells", "slot", "TEXT")):
+                                    ("cells", "log", "TEXT"), ("suite_cells", "slot", "TEXT")):
             have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
             if column not in have:
                 self.db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {decl}")
@@ -146,6 +248,8 @@ class Store:
     def close(self) -> None:
         self._lock_depth = min(self._lock_depth, 1)
         self.release()
+        if self.db.in_transaction:  # a reader's snapshot
+            self.db.execute("ROLLBACK")
         self.db.close()
 
     # --- one runner at a time -----------------------------------------------------------
@@ -218,28 +322,76 @@ class Store:
         return self.root / "arrays" / digest[:2] / f"{digest}.npz"
 
     def save_array(self, arr: np.ndarray) -> str:
-        """Write an array once under its content hash (atomically); return the hash."""
+        """Write an array once under its content hash (atomically; a damaged file of that hash is
+        rewritten); return the hash. A full disk raises StoreFull and leaves no partial file."""
         arr = np.asarray(arr)
         digest = array_hash(arr)
         path = self.array_path(digest)
-        if not path.exists():
+        if array_problem(path) is None:
+            return digest
+        tmp = None
+        try:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
             with os.fdopen(fd, "wb") as fh:
                 np.savez_compressed(fh, array=arr)
             os.replace(tmp, path)
+        except OSError as exc:
+            if tmp is not None and os.path.exists(tmp):
+                os.unlink(tmp)
+            if _disk_full(exc):
+                raise StoreFull(f"no space left on the device of {self.root} while writing array {path.name}") from None
+            raise
         return digest
 
     def load_array(self, digest: str) -> np.ndarray:
         path = self.array_path(digest)
         if not path.exists():
-            raise FileNotFoundError(f"array {digest} is not in the store at {self.root}")
-        with np.load(path, allow_pickle=False) as data:
-            return data["array"]
+            raise FileNotFoundError(f"array {digest} is not in the store at {self.root} (file {path} is missing); "
+                                    "`shapeuq status` counts the damaged cells and `shapeuq run SUITE` recomputes them")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return data["array"]
+        except (zipfile.BadZipFile, ValueError, EOFError, OSError, KeyError) as exc:
+            raise StoreError(f"array file {path} of the store at {self.root} is damaged ({exc}); `shapeuq status` "
+                             "counts the damaged cells and `shapeuq run SUITE` recomputes them") from None
+
+    def damaged(self, suite: str | None = None) -> dict[str, str]:
+        """key -> what is wrong, for every `ok` cell (of `suite`'s plan, or of any plan) whose array
+        files are missing or truncated. Such a cell is recomputed by the next run."""
+        sql = "SELECT c.key, c.artifacts FROM cells c WHERE c.status = 'ok' AND c.artifacts != '{}' AND "
+        if suite is None:
+            rows = self.db.execute(sql + "c.key IN (SELECT key FROM suite_cells)")
+        else:
+            rows = self.db.execute(sql + "c.key IN (SELECT key FROM suite_cells WHERE suite = ?)", (suite,))
+        seen: dict[str, str | None] = {}
+        out = {}
+        for key, artifacts in rows:
+            for name, digest in json.loads(artifacts).items():
+                if digest not in seen:
+                    seen[digest] = array_problem(self.array_path(digest))
+                if seen[digest] is not None:
+                    out[key] = f"artifact {name!r}: {seen[digest]}"
+                    break
+        return out
 
     # --- writes -------------------------------------------------------------------------
     def write(self, cell: Any, result: CellResult) -> None:
-        """Insert or replace the row of one cell (its arrays are written first)."""
+        """Insert or replace the row of one cell (its arrays are written first). A full disk raises
+        StoreFull naming the cell; the row is then not written (the transaction rolls back)."""
+        try:
+            self._write(cell, result)
+        except StoreFull as exc:
+            raise StoreFull(f"{exc}; the run stopped before recording cell {cell.key} (every cell recorded "
+                            "before it is kept); free some space and run the same command again to resume") from None
+        except sqlite3.OperationalError as exc:
+            if not _disk_full(exc):
+                raise
+            raise StoreFull(f"no space left on the device of {self.root} while writing the row of cell "
+                            f"{cell.key} ({exc}); the run stopped before recording it (every cell recorded "
+                            "before it is kept); free some space and run the same command again to resume") from None
+
+    def _write(self, cell: Any, result: CellResult) -> None:
         artifacts = {name: self.save_array(arr) for name, arr in result.artifacts.items()}
         row = {
             "key": cell.key, "suite": cell.suite, "experiment": cell.experiment, "method": cell.method,
@@ -253,6 +405,7 @@ class Store:
             "started_at": result.started_at, "finished_at": result.finished_at,
             "reference": int(bool(cell.reference)),
             "definition": cell.definition() if hasattr(cell, "definition") else {},
+            "log": result.log,
         }
         values = [json.dumps(row[c], sort_keys=True) if c in JSON_COLUMNS else row[c] for c in CELL_COLUMNS]
         with self.db:
@@ -324,6 +477,11 @@ class Store:
     def statuses(self) -> dict[str, Status]:
         """key -> status of every cell in the store."""
         return {key: Status(status) for key, status in self.db.execute("SELECT key, status FROM cells")}
+
+    def versions(self, status: Status = Status.OK) -> dict[str, dict[str, str]]:
+        """key -> the code versions recorded with each cell of `status` (method, packages, metric code)."""
+        cur = self.db.execute("SELECT key, versions FROM cells WHERE status = ?", (Status(status).value,))
+        return {key: json.loads(versions) for key, versions in cur}
 
     def rows(self, suite: str | None = None, experiment: str | None = None) -> list[dict[str, Any]]:
         """Rows as dicts (JSON columns decoded, `status` a Status), in plan order when a suite is given."""

@@ -1,7 +1,9 @@
 """Worker processes: one persistent child per slot, pinned to one thread, killed with its parent.
 
 The parent starts `python -m shapeuq.runners.worker RFD WFD` with two pipes (not stdout, so a
-method's prints do not corrupt the protocol). Protocol: parent sends a Cell (or None to stop);
+method's prints do not corrupt the protocol). The worker's stdout is a file of its own, never the
+runner's: what a cell prints there becomes that cell's `log` (the end of it, `LOG_LIMIT` bytes),
+also when the cell times out or kills its worker. Protocol: parent sends a Cell (or None to stop);
 the child answers ("started", key) once the cell's modules are imported and then
 ("result", CellResult). A plain subprocess (not multiprocessing) so that Dask's daemonic worker
 processes can start one too.
@@ -16,10 +18,12 @@ count passes `recycle_limit()` before that happens.
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from multiprocessing.connection import Connection
 from typing import Any
@@ -92,6 +96,16 @@ def pin_to_cpu() -> None:
         except OSError:  # the core went away (cgroup change): run unpinned
             pass
 IMPORT_GRACE_S = 300.0  # time allowed for a cell's imports before its own timeout starts
+LOG_LIMIT = 20_000  # bytes of a cell's stdout kept in its row (the end of it)
+
+
+def _stdout_file() -> int:
+    """An unnamed file in append mode for a worker's stdout (append: after the parent empties it,
+    the worker writes from its start again)."""
+    fd, path = tempfile.mkstemp(prefix="shapeuq-worker-", suffix=".out")
+    os.unlink(path)
+    fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_APPEND)
+    return fd
 
 
 def worker_env(cpu: int | None = None) -> dict[str, str]:
@@ -112,18 +126,25 @@ class WorkerProcess:
     """A child process that runs cells one at a time; the parent enforces timeouts by killing it."""
 
     def __init__(self, cpu: int | None = None) -> None:
+        from shapeuq.runners.result import now
+
+        self._now = now
         self.cpu = cpu
         c_read, p_write = os.pipe()
         p_read, c_write = os.pipe()
+        self.out_fd = _stdout_file()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "shapeuq.runners.worker", str(c_read), str(c_write)],
-            pass_fds=(c_read, c_write), env=worker_env(cpu), stdin=subprocess.DEVNULL,
+            pass_fds=(c_read, c_write), env=worker_env(cpu), stdin=subprocess.DEVNULL, stdout=self.out_fd,
         )
         os.close(c_read)
         os.close(c_write)
         self.tx = Connection(p_write, readable=False)
         self.rx = Connection(p_read, writable=False)
         self.cell: Any = None
+        self.started_at: str | None = None  # when the current cell started (its imports done, if they are)
+        self.left_log: str | None = None  # set by kill(): the output not yet taken
+        self._t_start = 0.0
         self.deadline = float("inf")
         self.cells_done = 0  # results received from this process
         self.maps: int | None = None  # its memory mappings after the last cell, as it reported
@@ -138,8 +159,30 @@ class WorkerProcess:
 
     def submit(self, cell: Any) -> None:
         self.cell = cell
+        self._started()
         self.deadline = time.monotonic() + cell.timeout_s + IMPORT_GRACE_S
         self.tx.send(cell)
+
+    def _started(self) -> None:
+        self.started_at, self._t_start = self._now(), time.monotonic()
+
+    def elapsed(self) -> float:
+        """Seconds since the current cell started."""
+        return time.monotonic() - self._t_start
+
+    def take_log(self) -> str | None:
+        """What the worker printed since the last call (its last LOG_LIMIT bytes), None if nothing;
+        the file is emptied."""
+        try:
+            size = os.fstat(self.out_fd).st_size
+            data = os.pread(self.out_fd, min(size, LOG_LIMIT), max(0, size - LOG_LIMIT))
+            os.ftruncate(self.out_fd, 0)
+        except OSError:
+            return None
+        if not data:
+            return None
+        text = data.decode("utf-8", errors="replace")
+        return text if size <= LOG_LIMIT else f"[... first {size - LOG_LIMIT} bytes left out]\n{text}"
 
     def receive(self) -> tuple[str, Any]:
         """Read one message: ("started", key), ("result", CellResult) or ("died", reason)."""
@@ -148,12 +191,14 @@ class WorkerProcess:
         except (EOFError, OSError, ConnectionResetError):
             return "died", self._death_reason()
         if kind == "started":
+            self._started()
             self.deadline = time.monotonic() + self.cell.timeout_s
         elif kind == "result":
             self.cell = None
             self.deadline = float("inf")
             self.cells_done += 1
             self.maps = payload.diagnostics.get("worker_maps")
+            payload.log = self.take_log()
         return kind, payload
 
     def _death_reason(self) -> str:
@@ -180,6 +225,10 @@ class WorkerProcess:
                 conn.close()
             except OSError:
                 pass
+        if self.out_fd >= 0:
+            self.left_log = self.take_log()  # what the cell it was running printed (timeout, death)
+            os.close(self.out_fd)
+            self.out_fd = -1
 
     def stop(self) -> None:
         """Ask the worker to exit, then make sure it has."""
@@ -198,6 +247,15 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:
         return
+
+
+def _flush_stdout() -> None:
+    """Flush Python's and C's stdout buffers (a method may print from either)."""
+    try:
+        sys.stdout.flush()
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 def main(read_fd: int, write_fd: int) -> None:
@@ -223,7 +281,7 @@ def main(read_fd: int, write_fd: int) -> None:
         t0 = time.perf_counter()
         try:
             prepare(cell)
-        except Exception:  # noqa: BLE001 - run_cell imports again and records the traceback
+        except (Exception, SystemExit):  # noqa: BLE001 - run_cell imports again and records the traceback
             pass
         import_s = time.perf_counter() - t0 + startup_s  # the first cell of a worker pays its imports
         startup_s = 0.0
@@ -232,6 +290,7 @@ def main(read_fd: int, write_fd: int) -> None:
         done += 1
         worker = {"worker_maps": map_count(), "worker_pid": os.getpid(), "worker_cell": done}
         result.diagnostics.update(worker)
+        _flush_stdout()  # the cell's prints reach its log before the parent reads it
         try:
             tx.send(("result", result))
         except Exception as exc:  # noqa: BLE001 - e.g. a diagnostic that does not pickle
