@@ -17,6 +17,7 @@ import torch
 
 from shapeuq.core.types import SURFACES, MethodUnavailable, surface_index
 from shapeuq.methods.deepsdf.checkpoint import load_checkpoint
+from shapeuq.methods.deepsdf.covariance import candidate, ledoit_wolf_weight
 from shapeuq.methods.deepsdf.jax_net import jax_forward, to_jax_params
 from shapeuq.methods.deepsdf.level_grid import level_grid
 from shapeuq.methods.deepsdf.network import SDFNet
@@ -45,21 +46,12 @@ def jax_chunk(n_points: int, n_latents: int, rows: int = _JAX_ROWS) -> int:
 def ledoit_wolf(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """Mean, Ledoit-Wolf (2004) shrunk covariance towards (trace/D) I, and the shrinkage weight.
 
-    With N = 40 training latents in D = 64 dimensions the sample covariance is singular; the
+    With N = 60 training latents in D = 64 dimensions the sample covariance is singular; the
     Ledoit-Wolf weight minimises the expected Frobenius error and makes it well conditioned.
     """
-    x = np.asarray(x, dtype=np.float64)
-    n, d = x.shape
-    if n < 2:
-        raise ValueError(f"need at least 2 training latents for a data-driven prior, got {n}")
-    mean = x.mean(axis=0)
-    xc = x - mean
-    s = xc.T @ xc / n
-    mu = np.trace(s) / d
-    delta2 = np.sum((s - mu * np.eye(d)) ** 2)
-    beta2 = sum(np.sum((np.outer(r, r) - s) ** 2) for r in xc) / n**2
-    weight = float(min(1.0, beta2 / delta2)) if delta2 > 0 else 1.0
-    return mean, weight * mu * np.eye(d) + (1 - weight) * s, weight
+    weight = ledoit_wolf_weight(x)
+    mean, cov = candidate(x, {"kind": "shrinkage", "weight": weight})
+    return mean, cov, weight
 
 
 def largest_interior(vol: np.ndarray, name: str, bounds: np.ndarray) -> np.ndarray:
@@ -203,7 +195,8 @@ class Atlas:
         """(mean (D,), cov (D, D)) of a latent prior.
 
         "paper": N(0, sigma_tilde^2 I) with sigma_tilde = `sigma` or the training sigma;
-        "data": mean and Ledoit-Wolf shrunk covariance of the training latents (`sigma` unused).
+        "data": mean of the training latents and the covariance chosen by held-out likelihood
+        (`data_prior`; `sigma` unused); "data-lw": their Ledoit-Wolf shrunk covariance.
         """
         d = self.latent_dim
         if kind == "paper":
@@ -212,10 +205,40 @@ class Atlas:
                 raise ValueError(f"prior sigma must be positive, got {sigma}")
             return np.zeros(d), s**2 * np.eye(d)
         if kind == "data":
+            return self.data_prior()
+        if kind == "data-lw":
             mean, cov, _ = ledoit_wolf(self.training_latents)
             return mean, cov
-        raise ValueError(f"unknown prior {kind!r}; choose 'paper' (N(0, sigma^2 I)) or 'data' "
-                         "(mean and shrunk covariance of the training latents)")
+        raise ValueError(f"unknown prior {kind!r}; choose 'paper' (N(0, sigma^2 I)), 'data' (the training "
+                         "latents' mean and the covariance chosen by held-out likelihood) or 'data-lw' "
+                         "(their Ledoit-Wolf shrunk covariance)")
+
+    def data_prior(self) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, cov) of the data prior: the candidate recorded in `<checkpoint>.prior.json`
+        (`prior_fit.py`: the covariance under which validation hearts' latents are most likely), or
+        Ledoit-Wolf for an atlas without that file. A file written for another checkpoint is refused."""
+        import json
+
+        from shapeuq.methods.deepsdf.prior_fit import file_sha256, prior_path
+
+        ckpt = getattr(self, "path", None)
+        file = prior_path(ckpt) if ckpt is not None else None
+        if file is None or not file.is_file():
+            mean, cov, _ = ledoit_wolf(self.training_latents)
+            return mean, cov
+        stat = file.stat()
+        ident = (str(file), stat.st_size, stat.st_mtime_ns)
+        cached = self.__dict__.get("_data_prior")
+        if cached is not None and cached[0] == ident:
+            return cached[1], cached[2]
+        entry = json.loads(file.read_text())
+        if entry.get("atlas_sha256") != file_sha256(ckpt):
+            raise ValueError(f"{file} was written for another version of atlas {self.name!r}; refit it with "
+                             f"`python -m shapeuq.methods.deepsdf.prior_fit --atlas {self.name}` or delete it "
+                             "(the data prior is then Ledoit-Wolf)")
+        mean, cov = candidate(self.training_latents, entry["choice"])
+        self.__dict__["_data_prior"] = (ident, mean, cov)
+        return mean, cov
 
     # ---- meshing ----------------------------------------------------------------------------
     def default_bounds(self) -> np.ndarray:

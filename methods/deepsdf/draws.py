@@ -71,6 +71,19 @@ def principal_directions(cov: np.ndarray, k: int = SBC_DIRECTIONS) -> np.ndarray
     return dirs * signs[:, None]
 
 
+def sbc_directions(training_latents: np.ndarray, k: int = SBC_DIRECTIONS) -> np.ndarray:
+    """The control's SBC directions: the leading eigenvectors of the training latents' sample
+    covariance (divisor N), at most N - 1 of them (the rest of its spectrum is 0).
+
+    Every data-prior candidate (shrinkage, PPCA) keeps these eigenvectors and their order, and the
+    sample spectrum separates them where a shrunk or PPCA spectrum may tie; sign as in
+    `principal_directions`.
+    """
+    x = np.asarray(training_latents, dtype=np.float64)
+    xc = x - x.mean(axis=0)
+    return principal_directions(xc.T @ xc / len(x), min(int(k), len(x) - 1, x.shape[1]))
+
+
 class AtlasDraws:
     """Registered dataset of N_DRAWS shapes drawn from one atlas's data prior (see module docstring)."""
 

@@ -29,7 +29,7 @@ from shapeuq.core.params import param
 from shapeuq.core.types import Observation
 
 LIKELIHOODS = ("mean", "sum")
-PRIORS = ("paper", "data")
+PRIORS = ("paper", "data", "data-lw")  # see Atlas.prior
 # What a sampled reconstruction's predictive is: "latent" (the paper: S(x, z) over the draws z) or
 # "observation" (the model's posterior predictive of a signed-distance value, S(x, z) + N(0, zeta^2)
 # with each draw's zeta^2: the noise term of eq. (7) then carries what the atlas cannot represent), or
