@@ -75,14 +75,22 @@ class SamplerResult:
     divergences: int
     step_size: float
     num_steps: np.ndarray  # (chains, draws) leapfrog steps per sampling iteration
+    divergent: np.ndarray | None = None  # (chains, draws) bool: the iteration's trajectory diverged
+    max_tree_depth: int | None = None  # NUTS: the depth cap (None for HMC)
+
+    @property
+    def tree_depth(self) -> np.ndarray:
+        """(chains, draws) NUTS tree depth: a tree of n leapfrog steps has depth ceil(log2(n + 1))."""
+        return np.ceil(np.log2(self.num_steps.astype(np.float64) + 1.0)).astype(np.int64)
 
     @property
     def tree_depth_mean(self) -> float:
-        """Mean NUTS tree depth: a tree of n leapfrog steps has depth ceil(log2(n + 1))."""
-        return float(np.mean(np.ceil(np.log2(self.num_steps.astype(np.float64) + 1.0))))
+        """Mean NUTS tree depth (see `tree_depth`)."""
+        return float(np.mean(self.tree_depth))
 
     def diagnostics(self) -> dict[str, float]:
-        return {
+        """Scalars of the run; NUTS adds the fraction of draws whose tree reached the depth cap."""
+        out = {
             "grad_evals": int(self.grad_evals),
             "warmup_s": float(self.warmup_s),
             "sampling_s": float(self.sampling_s),
@@ -91,7 +99,19 @@ class SamplerResult:
             "step_size": float(self.step_size),
             "tree_depth_mean": self.tree_depth_mean,
             "num_steps_mean": float(np.mean(self.num_steps)),
+            "chains": int(self.samples.shape[0]),
         }
+        if self.max_tree_depth is not None:
+            out["max_tree_depth"] = int(self.max_tree_depth)
+            out["tree_depth_saturation"] = float(np.mean(self.tree_depth >= self.max_tree_depth))
+        return out
+
+    def artifacts(self) -> dict[str, np.ndarray]:
+        """Per-draw arrays for convergence checks: leapfrog steps, tree depth and divergences (chains, draws)."""
+        out = {"num_steps": self.num_steps.astype(np.int32), "tree_depth": self.tree_depth.astype(np.int8)}
+        if self.divergent is not None:
+            out["divergent"] = np.asarray(self.divergent, dtype=bool)
+        return out
 
 
 def initial_points(posterior: TorchPosterior, params: MCMCParams, rng: np.random.Generator) -> np.ndarray:
@@ -124,6 +144,8 @@ class SampledLatentMethod(LatentPosteriorMethod):
     Subclasses implement `sample(posterior, init (chains, P), seed) -> SamplerResult`.
     """
 
+    version = "2"  # per-draw num_steps, tree_depth and divergent artifacts; tree-depth saturation
+
     @abc.abstractmethod
     def sample(self, posterior: TorchPosterior, init: np.ndarray, seed: int) -> SamplerResult:
         """Run the chains from `init` (chains, P) and return their draws and diagnostics."""
@@ -144,9 +166,11 @@ class SampledLatentMethod(LatentPosteriorMethod):
 
 def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerResult, params: MCMCParams,
                           init_evals: int = 0, init_s: float = 0.0, misfit: tuple[Any, Observation] | None = None):
-    """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts."""
+    """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts
+    (per-chain draws `latent_samples` (chains, draws, D), `zeta2_samples` (chains, draws) with noise
+    inference, and `SamplerResult.artifacts`)."""
     latents, zeta2 = split_noise(result.samples, params.infer_noise)
     diagnostics = result.diagnostics()
     diagnostics["grad_evals"] += int(init_evals)
     diagnostics["warmup_s"] += init_s
-    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, {}, misfit=misfit)
+    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, result.artifacts(), misfit=misfit)

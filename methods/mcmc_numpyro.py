@@ -6,11 +6,12 @@ the engine (kernel, schedule, compiled programs) is `numpyro_engine`.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from shapeuq.core.params import param
 from shapeuq.core.registry import method
-from shapeuq.methods.mcmc_common import HMCParams, NUTSParams, SampledLatentMethod
+from shapeuq.methods.mcmc_common import INITS, HMCParams, NUTSParams, SampledLatentMethod
 from shapeuq.methods.numpyro_engine import CHAIN_METHODS, Kernel, Schedule, enable_compilation_cache, run_numpyro
 
 
@@ -36,6 +37,52 @@ class WarmNUTSParams(NUTSParams):
     init: str = param("map", choices=("map",), doc="the warm-started sampler starts at MAPs")
     warmup: int = 50  # NumPyro's windowed step-size adaptation is unreliable below ~50 steps
     chain_method: str = param("sequential", choices=CHAIN_METHODS)
+
+
+MASS_INITS = ("identity", "laplace")
+
+
+@dataclass(frozen=True)
+class DenseNUTSParams(NumPyroNUTSParams):
+    """NUTS with a dense mass matrix adapted in warm-up (NumPyro's windowed Welford estimate of the
+    full covariance of theta, regularised towards the identity), for sharp, correlated posteriors.
+
+    With noise inference theta = (z, u), u = logit(zeta^2 / 10): the metric couples zeta^2 and z.
+    mass_init: "identity" (NumPyro's start) or "laplace" (the Laplace covariance at the best chain
+    start, one Hessian, replaced by the adapted estimate after the first slow window).
+    The chains start at MAPs (`init="map"`), and warm up longer than the diagonal rows: a dense
+    metric has P (P + 1) / 2 entries to estimate.
+    """
+
+    warmup: int = 300
+    init: str = param("map", choices=INITS)
+    mass_init: str = param("identity", choices=MASS_INITS,
+                           doc="'identity' or 'laplace': the Laplace covariance at the best chain start")
+
+
+@dataclass(frozen=True)
+class DenseHMCParams(NumPyroHMCParams):
+    """HMC with a dense mass matrix adapted in warm-up (see `DenseNUTSParams`)."""
+
+    warmup: int = 300
+    init: str = param("map", choices=INITS)
+    mass_init: str = param("identity", choices=MASS_INITS,
+                           doc="'identity' or 'laplace': the Laplace covariance at the best chain start")
+
+
+def laplace_metric(posterior, init, infer_noise: bool):
+    """(Laplace covariance (P, P) at the lowest-potential row of init (chains, P), gradient evaluations
+    it cost: the Hessian counts as P, the potentials as one per chain)."""
+    import torch
+
+    from shapeuq.methods.laplace import laplace_components
+
+    theta = torch.as_tensor(init)
+    with torch.no_grad():
+        values = posterior.potential_noise(theta) if infer_noise else posterior.potential(theta)
+    best = int(torch.argmin(values))
+    cov = laplace_components(posterior, init[[best]], infer_noise=infer_noise).covariances[0]
+    return cov, init.shape[1] + len(init)
 
 
 class _NumPyroMethod(SampledLatentMethod):
@@ -97,16 +144,37 @@ class WarmNUTSNumPyro(_NumPyroMethod):
     kernel_name = "nuts"
 
     def kernel(self, posterior, init):
-        import torch
-
-        from shapeuq.methods.laplace import laplace_components
-
         p = self.params
-        theta = torch.as_tensor(init)
-        with torch.no_grad():
-            values = posterior.potential_noise(theta) if p.infer_noise else posterior.potential(theta)
-        best = int(torch.argmin(values))
-        cov = laplace_components(posterior, init[[best]], infer_noise=p.infer_noise).covariances[0]
-        # the Hessian counts as P gradient evaluations, the MAP potentials as one per chain
+        cov, evals = laplace_metric(posterior, init, p.infer_noise)
         return (Kernel("nuts", p.step_size, p.target_accept, max_tree_depth=p.max_tree_depth, adapt_mass_matrix=False,
-                       inverse_mass_matrix=cov), init.shape[1] + len(init))
+                       inverse_mass_matrix=cov), evals)
+
+
+class _DenseMethod(_NumPyroMethod):
+    """A NumPyro sampler whose warm-up adapts a dense mass matrix (see `DenseNUTSParams`)."""
+
+    def kernel(self, posterior, init):
+        kernel, evals = super().kernel(posterior, init)
+        if self.params.mass_init == "identity":
+            return dataclasses.replace(kernel, dense_mass=True), evals
+        cov, more = laplace_metric(posterior, init, self.params.infer_noise)
+        return dataclasses.replace(kernel, dense_mass=True, inverse_mass_matrix=cov), evals + more
+
+
+@method("nuts-numpyro-dense")
+class DenseNUTSNumPyro(_DenseMethod):
+    """NUTS on NumPyro with a dense mass matrix adapted during a longer warm-up (beyond the paper),
+    chains started at MAPs. Needs the atlas. Cost: the MAPs (chains x map_steps), then NUTS as
+    `nuts-numpyro` (a dense metric costs a P x P product per leapfrog step, small beside the network)."""
+
+    Params = DenseNUTSParams
+    kernel_name = "nuts"
+
+
+@method("hmc-numpyro-dense")
+class DenseHMCNumPyro(_DenseMethod):
+    """HMC on NumPyro with a dense mass matrix adapted during a longer warm-up (beyond the paper),
+    chains started at MAPs. Needs the atlas. Cost: the MAPs, then HMC as `hmc-numpyro`."""
+
+    Params = DenseHMCParams
+    kernel_name = "hmc"

@@ -36,8 +36,8 @@ def run_pyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", warmup
         counter["n"] += 1
         return potential(params["theta"])
 
-    draws, steps = [], []
-    accept, divergences, step_sizes = [], 0, []
+    draws, steps, divergent = [], [], np.zeros((len(init), samples), dtype=bool)
+    accept, step_sizes = [], []
     warmup_s = sampling_s = 0.0
     for chain, theta0 in enumerate(init):
         pyro.set_rng_seed(int(np.random.SeedSequence([seed, chain]).generate_state(1)[0]))
@@ -56,7 +56,7 @@ def run_pyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", warmup
             else:
                 per_iter.append(counter["n"] - last["n"])
                 marks["accept"] = float(kern._mean_accept_prob)
-                marks["divergences"] = sum(1 for i in kern._divergences if i >= 0)
+                marks["divergent"] = [i for i in kern._divergences if 0 <= i < samples]
                 marks["step_size"] = float(kern.step_size)
             last["n"] = counter["n"]
 
@@ -71,11 +71,12 @@ def run_pyro(potential: Callable, init: np.ndarray, kernel: str = "nuts", warmup
         draws.append(mcmc.get_samples()["theta"].detach().numpy().astype(np.float32))
         steps.append(per_iter)
         accept.append(marks["accept"])
-        divergences += marks["divergences"]
+        divergent[chain, marks["divergent"]] = True
         step_sizes.append(marks["step_size"])
     return SamplerResult(samples=np.stack(draws), grad_evals=counter["n"], warmup_s=warmup_s,
-                         sampling_s=sampling_s, accept_rate=float(np.mean(accept)), divergences=divergences,
-                         step_size=float(np.mean(step_sizes)), num_steps=np.asarray(steps, dtype=np.int64))
+                         sampling_s=sampling_s, accept_rate=float(np.mean(accept)), divergences=int(divergent.sum()),
+                         step_size=float(np.mean(step_sizes)), num_steps=np.asarray(steps, dtype=np.int64),
+                         divergent=divergent, max_tree_depth=max_tree_depth if kernel == "nuts" else None)
 
 
 class _PyroMethod(SampledLatentMethod):

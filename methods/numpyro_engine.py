@@ -140,7 +140,8 @@ def run_numpyro(potential: Callable, init: np.ndarray, kernel: Kernel = Kernel()
     init = np.asarray(init, dtype=np.float32)
     args: tuple = () if data is None else tuple(data)
     programs = _programs(potential, init.shape, kernel, schedule, data is not None, args, reuse)
-    return _run_programs(programs, init, schedule.samples, seed, args, data is not None)
+    return _run_programs(programs, init, schedule.samples, seed, args, data is not None,
+                         kernel.max_tree_depth if kernel.name == "nuts" else None)
 
 
 def _programs(potential: Callable, shape: tuple[int, int], kernel: Kernel, schedule: Schedule, with_data: bool,
@@ -165,8 +166,8 @@ def _programs(potential: Callable, shape: tuple[int, int], kernel: Kernel, sched
     return programs
 
 
-def _run_programs(programs: tuple, init: np.ndarray, samples: int, seed: int, args: tuple,
-                  with_data: bool) -> SamplerResult:
+def _run_programs(programs: tuple, init: np.ndarray, samples: int, seed: int, args: tuple, with_data: bool,
+                  max_tree_depth: int | None) -> SamplerResult:
     """Warm up and sample every chain from `init` (chains, P) with the compiled `programs`."""
     import jax
     import jax.numpy as jnp
@@ -199,7 +200,8 @@ def _run_programs(programs: tuple, init: np.ndarray, samples: int, seed: int, ar
     return SamplerResult(samples=draws, grad_evals=int(np.sum(np.asarray(warm_steps)) + num_steps.sum() + chains),
                          warmup_s=t1 - t0, sampling_s=t2 - t1, accept_rate=float(ex["accept_prob"].mean()),
                          divergences=int(ex["diverging"].sum()), step_size=float(ex["step_size"][:, -1].mean()),
-                         num_steps=num_steps)
+                         num_steps=num_steps, divergent=ex["diverging"].astype(bool).reshape(chains, samples),
+                         max_tree_depth=max_tree_depth)
 
 
 def _chain_programs(kernel: Any, warmup: int, samples: int, chains: int, chain_method: str) -> tuple:

@@ -11,7 +11,7 @@ import pytest
 from shapeuq.core.types import Context
 from shapeuq.methods.laplace import Laplace, laplace_components
 from shapeuq.methods.deepsdf.posterior import TorchPosterior
-from shapeuq.methods.mcmc_numpyro import HMCNumPyro, NUTSNumPyro, WarmNUTSNumPyro
+from shapeuq.methods.mcmc_numpyro import DenseHMCNumPyro, DenseNUTSNumPyro, HMCNumPyro, NUTSNumPyro, WarmNUTSNumPyro
 from shapeuq.methods.numpyro_engine import Kernel, Schedule, run_numpyro
 from shapeuq.methods.mcmc_pyro import HMCPyro, NUTSPyro, run_pyro
 
@@ -82,6 +82,40 @@ def test_numpyro_64d_correlated_gaussian(gauss64, kernel):
     assert 0.6 < res.accept_rate < 0.99 and res.divergences == 0
 
 
+def test_dense_metric_recovers_an_ill_conditioned_correlated_gaussian_and_whitens_it():
+    """Condition number 1000 along rotated axes: the dense adapted metric recovers the closed-form
+    mean and covariance, and its trees are far shorter than the diagonal metric's on the same target."""
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(3)
+    q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    cov = (q * np.geomspace(0.01, 10.0, 6)) @ q.T
+    mean = rng.normal(size=6)
+    p, m = jnp.asarray(np.linalg.inv(cov), jnp.float32), jnp.asarray(mean, jnp.float32)
+    init = rng.normal(size=(2, 6)).astype(np.float32)
+    potential = lambda z: 0.5 * (z - m) @ p @ (z - m)  # noqa: E731
+    dense = run_numpyro(potential, init, Kernel("nuts", dense_mass=True), Schedule(400, 400), seed=2)
+    diag = run_numpyro(potential, init, Kernel("nuts"), Schedule(400, 400), seed=2)
+    assert_gaussian(dense.samples, mean, cov)
+    flat = dense.samples.reshape(-1, 6)
+    np.testing.assert_allclose(np.cov(flat, rowvar=False), cov, atol=0.15 * np.sqrt(np.outer(np.diag(cov), np.diag(cov))).max())
+    assert dense.divergences == 0
+    assert dense.num_steps.mean() < 0.5 * diag.num_steps.mean(), (dense.num_steps.mean(), diag.num_steps.mean())
+
+
+def test_nuts_reports_per_draw_tree_depth_and_saturation(gauss64):
+    import jax.numpy as jnp
+
+    mean, cov, prec, init = gauss64
+    p = jnp.asarray(prec, jnp.float32)
+    res = run_numpyro(lambda z: 0.5 * z @ p @ z, init, Kernel("nuts", max_tree_depth=2), Schedule(20, 30), seed=3)
+    assert res.tree_depth.shape == (2, 30) and res.tree_depth.max() <= 2
+    d = res.diagnostics()
+    # depth 2 is reached by every tree of 2 or 3 leapfrog steps (the last doubling may stop early)
+    assert d["tree_depth_saturation"] == pytest.approx(np.mean(res.num_steps >= 2))
+    assert res.artifacts()["divergent"].shape == (2, 30) and d["divergences"] == res.artifacts()["divergent"].sum()
+
+
 def test_numpyro_same_seed_same_numbers(gauss64):
     import jax.numpy as jnp
 
@@ -119,8 +153,8 @@ def test_laplace_repairs_indefinite_hessian_and_evidence_weights():
     np.testing.assert_allclose(comps.weights("equal"), [0.5, 0.5])
 
 
-MCMC_METHODS = [NUTSPyro, HMCPyro, NUTSNumPyro, pytest.param(HMCNumPyro, marks=pytest.mark.slow),
-                pytest.param(WarmNUTSNumPyro, marks=pytest.mark.slow)]
+MCMC_METHODS = [NUTSPyro, HMCPyro, NUTSNumPyro, DenseNUTSNumPyro, pytest.param(HMCNumPyro, marks=pytest.mark.slow),
+                pytest.param(WarmNUTSNumPyro, marks=pytest.mark.slow), pytest.param(DenseHMCNumPyro, marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("cls", MCMC_METHODS, ids=lambda c: getattr(c, "name", None))
@@ -135,6 +169,11 @@ def test_methods_recover_linear_atlas_posterior(linear_atlas, make_obs, cls):
     d = rec.diagnostics
     for key in ("grad_evals", "warmup_s", "sampling_s", "accept_rate", "divergences", "step_size", "tree_depth_mean"):
         assert np.isfinite(d[key]), key
+    # what a convergence check reads: per-chain draws, per-draw steps, tree depths and divergences
+    for key in ("num_steps", "tree_depth", "divergent"):
+        assert rec.artifacts[key].shape == (2, 200), key
+    assert d["divergences"] == rec.artifacts["divergent"].sum() and d["chains"] == 2
+    assert ("tree_depth_saturation" in d) == (cls.Params().__class__.__name__.find("NUTS") >= 0)
     assert d["grad_evals"] >= 2 * 300
     # the predictive is the atlas SDF over the (thinned) draws
     pts = obs.points[:7]
