@@ -47,6 +47,7 @@ CELL_COLUMNS = (
     "diagnostics", "artifacts", "runtime_s", "error", "versions", "host", "started_at",
     "finished_at", "reference", "definition", "log",
 )
+QUOTED_EMPTY = "'{}'"  # an empty JSON object as an SQL literal
 JSON_COLUMNS = ("params", "scenario_params", "metrics", "diagnostics", "artifacts", "versions", "definition")
 SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS cells (
@@ -190,7 +191,11 @@ class Store:
             if not create:  # a reader: every read below sees the store as it is now (one snapshot)
                 self.db.execute("BEGIN")
                 self.db.execute("SELECT COUNT(*) FROM cells").fetchone()
-        except sqlite3.DatabaseError as exc:
+        except (sqlite3.DatabaseError, StoreError) as exc:
+            if getattr(self, "db", None) is not None:
+                self.db.close()
+            if isinstance(exc, StoreError):
+                raise
             if "malformed" in str(exc) or "corrupt" in str(exc):
                 raise self._damaged(str(exc)) from None
             raise StoreError(f"cannot open the results store {self.path} ({exc}); check that it is a "
@@ -485,7 +490,9 @@ class Store:
 
     def rows(self, suite: str | None = None, experiment: str | None = None) -> list[dict[str, Any]]:
         """Rows as dicts (JSON columns decoded, `status` a Status), in plan order when a suite is given."""
-        sql = f"SELECT {', '.join('c.' + c for c in CELL_COLUMNS)} FROM cells c"
+        have = {r[1] for r in self.db.execute("PRAGMA table_info(cells)")}  # an older store read read-only lacks some
+        select = [f"c.{c}" if c in have else f"{QUOTED_EMPTY if c in JSON_COLUMNS else 'NULL'} AS {c}" for c in CELL_COLUMNS]
+        sql = f"SELECT {', '.join(select)} FROM cells c"
         args: list[Any] = []
         where = []
         if suite is not None:
