@@ -174,8 +174,8 @@ def _columns() -> list[MetricSpec]:
 
 
 @metric("volumes", columns=_columns())
-def volumes(shape, observation, reconstruction, *, n_draws: int = 24, spacing_mm: float = 3.0,
-            margin_mm: float = 10.0) -> dict:
+def volumes(shape, observation, reconstruction, *, n_draws: int = 16, spacing_mm: float = 4.0,
+            margin_mm: float = 12.0) -> dict:
     """LV cavity, RV cavity and LV myocardial volume (mL) of each shape draw, against the truth.
 
     Each draw's own volume (never the mean shape's), from at most `n_draws` draws on a grid of
