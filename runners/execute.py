@@ -483,20 +483,28 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
 
 def _to_run(cells: list[Cell], store: Store, suite: str, current: dict[str, dict[str, str]]) -> list[Cell]:
     """The cells without a current `ok` row: none yet, scored by metric code that has changed
-    since, or with missing or truncated array files (each reason logged with its count)."""
+    since, or with missing or truncated array files (each reason logged with its count). A reused
+    row that recorded no metric fingerprints (a store of an older version) is taken as scored by
+    the current code, and their fingerprints are added to it, so that later changes are seen."""
     recorded = store.versions(Status.OK)
     damaged = store.damaged(suite=suite)
     stale: Counter[str] = Counter()
     out = []
+    adopt = {}
     for c in cells:
         if c.key not in recorded:
             out.append(c)
-        elif c.key in damaged:
+            continue
+        if any(k not in recorded[c.key] for k in current[c.key]):
+            adopt[c.key] = current[c.key]
+        if c.key in damaged:
             log.warning("cell %s (%s) is recomputed: %s", c.key, cell_name(c), damaged[c.key])
             out.append(c)
         elif changed := stale_metrics(recorded[c.key], current[c.key]):
             stale.update(changed)
             out.append(c)
+    rerun = {c.key for c in out}
+    store.adopt_versions({k: v for k, v in adopt.items() if k not in rerun})
     if stale:
         log.warning("recomputing the cells scored by metric functions whose code changed since: %s",
                     ", ".join(f"{name} ({n} cells)" for name, n in sorted(stale.items())))

@@ -483,6 +483,18 @@ class Store:
         """key -> status of every cell in the store."""
         return {key: Status(status) for key, status in self.db.execute("SELECT key, status FROM cells")}
 
+    def adopt_versions(self, versions: dict[str, dict[str, str]]) -> None:
+        """Add code versions to rows that lack them (key -> versions; those a row holds stay), e.g.
+        the metric code fingerprints of rows written before they were recorded."""
+        if not versions:
+            return
+        with self.db:
+            self.db.execute("BEGIN IMMEDIATE")
+            for key, extra in versions.items():
+                (held,) = self.db.execute("SELECT versions FROM cells WHERE key = ?", (key,)).fetchone()
+                merged = {**extra, **json.loads(held)}
+                self.db.execute("UPDATE cells SET versions = ? WHERE key = ?", (json.dumps(merged, sort_keys=True), key))
+
     def versions(self, status: Status = Status.OK) -> dict[str, dict[str, str]]:
         """key -> the code versions recorded with each cell of `status` (method, packages, metric code)."""
         cur = self.db.execute("SELECT key, versions FROM cells WHERE status = ?", (Status(status).value,))

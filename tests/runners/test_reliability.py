@@ -122,10 +122,15 @@ def test_a_changed_metric_body_recomputes_its_cells_and_keeps_their_keys(metric_
     assert [r["key"] for r in second] == [r["key"] for r in first]  # same cells: keys and seeds unchanged
     assert second[0]["versions"]["metric.toy-ruler"] != first[0]["versions"]["metric.toy-ruler"]
     # a row recorded without metric fingerprints (a store of an older version) is taken as current
+    # and given them, so that a later change is seen
     with Store(root) as store:
         store.db.execute("UPDATE cells SET versions = '{\"method\": \"1\"}'")
+    counts, adopted = run(root, path)
+    assert computed(counts) == 0
+    assert [r["versions"] for r in adopted] == [{"method": "1", "metric.toy-ruler": second[0]["versions"]["metric.toy-ruler"]}] * 2
     metric_plugin("3.0")
-    assert computed(run(root, path)[0]) == 0
+    counts, third = run(root, path)
+    assert computed(counts) == 2 and [r["metrics"]["toy_ruler"] for r in third] == [3.0, 3.0]
 
 
 # --- 2, 5, 6: exit status, exits inside fit, non-finite std, what killed rows record ----------------
@@ -229,7 +234,7 @@ def toy_rows(store: Store, cells, n: int) -> None:
                                   artifacts={"latent_samples": np.full((2, 3), float(i))}))
 
 
-def test_status_and_export_read_a_store_in_a_read_only_directory(discovered, tmp_path, capsys):
+def test_status_export_and_publish_read_a_store_in_a_read_only_directory(discovered, tmp_path, capsys):
     from harness_helpers import TOY_SUITE
 
     cells = load_suite(str(TOY_SUITE)).cells[:3]
@@ -249,6 +254,9 @@ def test_status_and_export_read_a_store_in_a_read_only_directory(discovered, tmp
         out = tmp_path / "cells.csv"
         assert main(["export", "--results", str(ro), "--format", "csv", "--out", str(out)]) == 0
         assert len(out.read_text().splitlines()) == 3
+        from shapeuq.publisher.publish import publish
+
+        assert publish(ro, tmp_path / "board", "toy", figures=False, readme=None)
         with pytest.raises(StoreError, match="is not writable"):
             Store(ro)  # a run is refused, naming the directory
     # a store of an older version (no `log` column) reads read-only too, without its migration
