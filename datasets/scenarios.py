@@ -202,3 +202,8 @@ def implicit_points(shape: Shape, rng: np.random.Generator, n: int = 100, surfac
     sdf = sdf + rng.normal(scale=sigma, size=len(pts)) if sigma > 0 else sdf
     return Observation(points=pts, surface=lab, sdf=sdf, shape_id=shape.id, scenario="implicit_points",
                        params=dict(n=int(n), surfaces=idx, sigma=float(sigma)), true_points=pts.copy())
+
+
+# The slice scenario (`cmr_slices`) and the real dataset (`real`) live in their own modules; importing
+# them here registers them wherever the built-in scenarios are discovered.
+from shapeuq.datasets import real, slices  # noqa: E402,F401
