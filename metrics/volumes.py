@@ -146,9 +146,13 @@ def shape_draws(reconstruction: Reconstruction, points: np.ndarray, surfaces: tu
     """SDF of each shape draw at the points, (S, P, len(surfaces)); a reconstruction without joint
     draws gives its predictive mean as the one draw of a point estimate."""
     draws = reconstruction.field_draws(points, surfaces, n_draws)
-    if draws is not None:
-        return np.asarray(draws, dtype=np.float64)
-    return np.stack([reconstruction.predictive(points, s).mean for s in surfaces], axis=-1)[None]
+    if draws is None:
+        draws = np.stack([reconstruction.predictive(points, s).mean for s in surfaces], axis=-1)[None]
+    draws = np.asarray(draws, dtype=np.float64)
+    if draws.ndim != 3 or draws.shape[1:] != (len(points), len(surfaces)) or not np.all(np.isfinite(draws)):
+        raise ValueError(f"{type(reconstruction).__name__}: shape draws must be finite with shape (S, "
+                         f"{len(points)}, {len(surfaces)}), got {draws.shape}; check its field_draws or predictive")
+    return draws
 
 
 def _columns() -> list[MetricSpec]:
