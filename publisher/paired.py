@@ -113,9 +113,7 @@ def paired_note(table) -> str:
     return (f"Δ vs {table.compare_to}: the mean paired difference (row − {table.compare_to}) of {table.rank_by} on "
             "the cells both rows have (same heart, scenario and repetition), 95 % hierarchical bootstrap interval "
             "over hearts then repetitions; p: two-sided sign-flip permutation test on the heart means (exact up to "
-            "16 hearts), Holm-corrected over the table (n = hearts; with n hearts p >= 2/2^n). Rank: 1 + the rows "
-            "that a Holm-corrected paired test (all pairs of one condition) finds better at 0.05; '=k' marks a rank "
-            "shared by rows the tests do not separate.")
+            "16 hearts), Holm-corrected over the table (n = hearts; with n hearts p >= 2/2^n).")
 
 
 def csv_fields(row) -> list[str]:
