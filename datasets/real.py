@@ -260,9 +260,10 @@ REAL = dataset("real")(RealDataset())
 
 
 def contour_observation(shape: Shape, surfaces: list = [0, 1, 2, 3],  # noqa: B006
-                        normals: str = "none") -> SliceObservation:
+                        normals: str = "none", hold_out: str = "none") -> SliceObservation:
     """The real frame's contour points on the chosen surfaces (those without contours stay
-    unobserved), in the atlas frame; normals "estimated" by PCA of each surface's points.
+    unobserved), in the atlas frame; normals "estimated" by PCA of each surface's points;
+    `hold_out` as `SliceObservation.split` (the held-out slices' points in `held_out`).
 
     Not a registered scenario: a scenario draws a random observation of any heart, while these
     contours are one fixed observation of one real frame."""
@@ -283,5 +284,6 @@ def contour_observation(shape: Shape, surfaces: list = [0, 1, 2, 3],  # noqa: B0
             on = obs.surface[keep] == s
             given[on] = estimate_normals(obs.points[keep][on])
     return SliceObservation(points=obs.points[keep], surface=obs.surface[keep], sdf=np.zeros(int(keep.sum())),
-                            shape_id=shape.id, scenario="real_contours", params=dict(surfaces=idx, normals=normals),
-                            normals=given, normals_source=normals, slice_id=obs.slice_id[keep], slice_view=views)
+                            shape_id=shape.id, scenario="real_contours", params=dict(surfaces=idx, normals=normals, hold_out=hold_out),
+                            normals=given, normals_source=normals, slice_id=obs.slice_id[keep],
+                            slice_view=views).split(hold_out)

@@ -20,7 +20,8 @@ frame (LV axis +y, RV towards -x):
   in-plane noise N(0, sigma^2) along each in-plane axis (1 pixel = 1.4 mm).
 
 Points keep their slice id (`SliceObservation.slice_id`), so that a held-out-slice split is one
-`select` away; `true_points` are the positions before shift and noise.
+`select` away (`hold_out="alternate"` returns every other SAX slice and two LAX views, with the
+rest in `held_out`); `true_points` are the positions before shift and noise.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from shapeuq.core.registry import scenario
 from shapeuq.core.types import NORMALS_SOURCES, SURFACES, surface_index
 from shapeuq.datasets.scenarios import angular_error_deg, estimate_normals, perturb_normals
 from shapeuq.datasets.shape import Shape
-from shapeuq.datasets.slice_observation import SliceObservation
+from shapeuq.datasets.slice_observation import HOLD_OUT, SliceObservation
 
 CAP_MARGIN_MM = 2.0  # points this close below the basal plane (or above it) belong to the valve openings
 SEPTUM_TOL_MM = 0.5  # an epicardial point this close to its septal twin surface lies on the septum
@@ -156,12 +157,13 @@ def _true_normals(shape: Shape, points: np.ndarray, s: int) -> np.ndarray:
              shift_sd_mm=Rule(minimum=0.0, doc="SD of each slice's in-plane shift (breath-hold misregistration)"),
              sigma=Rule(minimum=0.0, doc="SD of each point's in-plane contour noise"),
              surfaces=Rule(choices=(*range(len(SURFACES)), *SURFACES)), max_points=Rule(minimum=1),
-             normals=Rule(choices=NORMALS_SOURCES), normal_noise_deg=Rule(minimum=0.0))
+             normals=Rule(choices=NORMALS_SOURCES), normal_noise_deg=Rule(minimum=0.0),
+             hold_out=Rule(choices=HOLD_OUT, doc="slices kept out of the observation for a held-out score"))
 def cmr_slices(shape: Shape, rng: np.random.Generator, slice_thickness_mm: float = 8.0, slice_gap_mm: float = 2.0,
                long_axis_deg: list = [0.0, 60.0, 120.0], point_spacing_mm: float = 2.0,  # noqa: B006
                shift_sd_mm: float = 1.75, sigma: float = 1.4, surfaces: list = [0, 1, 2, 3],  # noqa: B006
                max_points: int | None = None, normals: str = "none",
-               normal_noise_deg: float = 0.0) -> SliceObservation:
+               normal_noise_deg: float = 0.0, hold_out: str = "none") -> SliceObservation:
     """Contour points on short- and long-axis image planes, each slice shifted in its plane, each point
     noisy in-plane: a cine-MRI study of the heart (see the module docstring)."""
     idx = sorted({surface_index(s) for s in surfaces})
@@ -211,8 +213,8 @@ def cmr_slices(shape: Shape, rng: np.random.Generator, slice_thickness_mm: float
     params = dict(slice_thickness_mm=float(slice_thickness_mm), slice_gap_mm=float(slice_gap_mm),
                   long_axis_deg=[float(a) for a in long_axis_deg], point_spacing_mm=float(point_spacing_mm),
                   shift_sd_mm=float(shift_sd_mm), sigma=float(sigma), surfaces=idx, max_points=max_points,
-                  normals=normals, normal_noise_deg=float(normal_noise_deg))
+                  normals=normals, normal_noise_deg=float(normal_noise_deg), hold_out=hold_out)
     return SliceObservation(points=observed, surface=labels, sdf=np.zeros(len(observed)), shape_id=shape.id,
                             scenario="cmr_slices", params=params, normals=given, normals_source=normals,
                             normal_error_deg=err, true_points=true, slice_id=slice_id,
-                            slice_view={k: planes[k][0] for k in range(len(planes))})
+                            slice_view={k: planes[k][0] for k in range(len(planes))}).split(hold_out)

@@ -218,3 +218,13 @@ def test_registered_dataset():
         ds.load("patient3-ed")
     with pytest.raises(ValueError, match="choose one of all, ed, es"):
         ds.ids("test")
+
+
+def test_real_contours_hold_out_alternate_slices():
+    shape = real.load_frame("patient1-ed").shape
+    obs = real.contour_observation(shape)
+    split = real.contour_observation(shape, hold_out="alternate")
+    assert split.slices() == [2, 4, 6, 7, 8, 9] and split.held_out.slices() == [3, 5, 11]
+    assert len(split) + len(split.held_out) == len(obs)
+    with pytest.raises(ValueError, match="hold_out must be one of none, alternate"):
+        real.contour_observation(shape, hold_out="random")

@@ -140,3 +140,13 @@ def test_parameters_are_declared_and_checked():
 def test_long_axis_angles_are_checked(heart):
     with pytest.raises(ValueError, match=r"long_axis_deg must list angles in \[0, 180\)"):
         slices.cmr_slices(heart, np.random.default_rng(0), long_axis_deg=[200.0])
+
+
+def test_alternate_hold_out_keeps_every_other_sax_slice_and_two_lax_views(heart, clean):
+    split = slices.cmr_slices(heart, np.random.default_rng(0), shift_sd_mm=0.0, sigma=0.0, hold_out="alternate")
+    sax, lax = clean.slices("sax"), clean.slices("lax")
+    assert split.slices() == sorted(sax[::2] + lax[:2])
+    assert split.held_out.slices() == sorted(sax[1::2] + lax[2:]) and split.held_out.held_out is None
+    both = np.concatenate([split.points, split.held_out.points])
+    assert len(both) == len(clean) and len(np.unique(both, axis=0)) == len(clean)
+    assert split.params["hold_out"] == "alternate"
