@@ -65,7 +65,7 @@ def _scenario(shape, rng, level: int = 1, kinds: list = [0], noisy: bool = False
 
 @pytest.mark.parametrize("values,message", [
     ({"level": 6}, "parameter 'level' of 'toy' must be >= 1 and <= 5, got 6"),
-    ({"level": "two"}, "parameter 'level' of 'toy' must be a number, got 'two'"),
+    ({"level": "two"}, "parameter 'level' of 'toy' must be an integer, got 'two'"),
     ({"kinds": [1, True]}, "parameter 'kinds' of 'toy' must list only values among 0, 1, a, got True"),
     ({"noisy": 1}, "parameter 'noisy' of 'toy' must be true or false, got 1"),
     ({"colour": 1}, "unknown parameter(s) colour for scenario 'toy'; allowed: level, kinds, noisy"),

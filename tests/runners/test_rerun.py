@@ -35,7 +35,7 @@ def test_changed_definition_recomputes_unchanged_reuses(discovered, tmp_path, mo
 def test_infinite_predictive_fails_the_cell(discovered, tmp_path):
     _, counts, rows = run(tmp_path / "results", toy_suite(tmp_path, ['method = "toy-inf"']))
     assert counts["failed"] == 2 and counts["ok"] == 0
-    assert "returned inf in metric column 'toy_std' of metric function 'toy-error'" in rows[0]["error"]
+    assert "ToyRecon._predictive returned a non-finite std (inf) at 6 of 6 points" in rows[0]["error"]
 
 
 def test_sigkilled_runner_is_marked_killed_on_the_next_run(discovered, tmp_path, capsys):

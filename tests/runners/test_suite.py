@@ -113,7 +113,7 @@ def test_scenario_and_experiment_errors(discovered, tmp_path):
     refused_edit(tmp_path, points, points + '\nparams = { m = 3 }',
                  "unknown parameter(s) m for scenario 'toy-points'; allowed: n, sigma")
     refused_edit(tmp_path, points, points + '\nparams = { n = "six" }',
-                 "params: parameter 'n' of 'toy-points' must be a number")
+                 "params: parameter 'n' of 'toy-points' must be an integer")
     refused_edit(tmp_path, "repetitions = 1", "repetitions = 0", "repetitions: must be an integer >= 1")
     refused_edit(tmp_path, "timeout_s = 4", 'timeout_s = "long"', "timeout_s: must be a positive number")
     path = toy_suite(tmp_path, ['method = "toy-mean"'])

@@ -4,7 +4,9 @@ Runs on the toy dataset and scenario of `shapeuq_testplugin` (imported here, so 
 shapeuq_faultplugin` brings both). Every attempt appends a line to the file `log` (when given), so a
 test can count how often the harness ran a cell; `once=True` makes the fault happen on the first
 attempt only (the file tells later attempts apart), e.g. a segfault that a retry survives.
-`leak_maps` keeps that many extra memory mappings alive per fit, to drive worker recycling.
+`leak_maps` keeps that many extra memory mappings alive per fit, to drive worker recycling; `say`
+prints a line to stdout (from Python and from C) before the fault; `artifact_kb` adds an
+incompressible artifact of that size (to fill a disk).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import mmap
 import os
 import resource
 import signal
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +28,7 @@ from shapeuq_testplugin import ToyMean, ToyRecon
 from shapeuq.core.registry import method
 from shapeuq.core.types import Predictive
 
-FAULTS = ("none", "raise", "hang", "abort", "segv", "kill", "memory", "nan", "short")
+FAULTS = ("none", "raise", "hang", "abort", "segv", "kill", "memory", "nan", "short", "exit", "systemexit", "nanstd")
 MEMORY_HEADROOM = 1 << 30  # the address space a "memory" fault may grow by before MemoryError
 _LEAKED: list[mmap.mmap] = []
 
@@ -76,6 +79,8 @@ class ToyFault(ToyMean):
         leak_maps: int = 0
         sleep_s: float = 0.0
         jitter: float = 0.1
+        say: str = ""  # printed to stdout (Python's and C's) before the fault
+        artifact_kb: int = 0  # an incompressible artifact of this size (fills a disk)
 
         def validate(self) -> None:
             if self.fault not in FAULTS:
@@ -91,6 +96,13 @@ class ToyFault(ToyMean):
         for _ in range(p.leak_maps):  # shared anonymous mappings never merge: one line of maps each
             _LEAKED.append(mmap.mmap(-1, mmap.PAGESIZE))
         fault = p.fault if first or not p.once else "none"
+        if p.say:
+            print(f"py:{p.say}", flush=True)
+            ctypes.CDLL(None).printf(f"c:{p.say}\n".encode())
+        if fault == "exit":
+            sys.exit(3)
+        if fault == "systemexit":
+            raise SystemExit("toy-fault exits on purpose")
         if fault == "raise":
             raise RuntimeError("toy-fault raised on purpose")
         if fault == "hang":
@@ -108,4 +120,8 @@ class ToyFault(ToyMean):
             return ToyRecon(rec.centre, float("nan"), 0.5)
         if fault == "short":
             return ShortRecon(rec.centre, rec.radius, rec.std)
+        if fault == "nanstd":
+            return ToyRecon(rec.centre, rec.radius, float("nan"))
+        if p.artifact_kb:
+            rec.artifacts["noise"] = context.rng(2).random(p.artifact_kb * 128)  # float64: 8 bytes each
         return rec
