@@ -65,7 +65,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         _log(f"loading suite {args.suite} and its methods...")  # the imports below take seconds: say so at once
-    from shapeuq.runners.execute import metric_columns, run_plan
+    from shapeuq.runners.execute import exit_code, metric_columns, run_plan
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import load_suite
 
@@ -75,8 +75,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.scheduler and args.executor != "dask":
         raise ValueError("--scheduler needs --executor dask")
     if not cells:
-        _log(f"suite {suite.name!r} has no cells to run")
-        return 0
+        raise ValueError(f"suite {suite.name!r} ({suite.path}) has no cells to run; add an "
+                         "[experiments.<name>] table with methods and scenarios")
     signal.signal(signal.SIGTERM, _interrupt)  # e.g. SLURM at the end of a job: stop like Ctrl-C
     with Store(args.results) as store, store.lock():
         # the whole suite is the plan (cells that left it or were superseded leave status/export/publish)
@@ -91,7 +91,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
     _log(f"{suite.name}: {len(cells)} cells, {len(cells) - computed} already ok, computed {computed}"
          + (f" ({summary})" if summary else "") + f"; results in {Path(args.results) / 'results.sqlite'}")
-    return 0
+    if exit_code(counts):
+        _log(f"{counts[Status.FAILED] + counts[Status.TIMEOUT]} cell(s) failed or timed out (exit status "
+             f"{exit_code(counts)}); `shapeuq status --failed --results {args.results}` lists them")
+    return exit_code(counts)
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
@@ -153,6 +156,11 @@ def cmd_status(args: argparse.Namespace) -> int:
                 print(f"{suite:<12} {exp:<20} " + " ".join(f"{per[s]:>8}" for s in Status) + f" {'':>8}")
             if missing:
                 print(f"{suite:<12} {'(not run yet)':<20} " + " ".join(f"{'':>8}" for _ in Status) + f" {missing:>8}")
+            damaged = store.damaged(suite)
+            if damaged:
+                print(f"{suite:<12} {len(damaged)} damaged cell(s) among the ok ones (`shapeuq run` recomputes them):")
+                for key, why in damaged.items():
+                    print(f"{'':<12} {key[:12]} {why}")
     return 0
 
 

@@ -246,7 +246,7 @@ def run_cell(cell: Cell, import_s: float = 0.0) -> CellResult:
         result.status, result.metrics, result.runtime_s = Status.OK, scores.metrics, runtime
     except Refused as exc:
         result.status, result.error = Status.SKIPPED, str(exc)
-    except Exception:  # noqa: BLE001 - a failing cell is recorded, the run goes on
+    except (Exception, SystemExit):  # noqa: BLE001 - a failing cell is recorded, the run goes on (sys.exit in a method too)
         result.status, result.error = Status.FAILED, traceback.format_exc(limit=30)
     finally:
         timing.stop()

@@ -21,6 +21,7 @@ its `@constraints`).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import inspect
 import itertools
@@ -170,6 +171,8 @@ def suite_path(name_or_path: str) -> Path:
     """A suite name (a file in runners/suites/) or a path to a TOML file."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
+        if path.is_dir():
+            raise SuiteError(f"suite {path} is a directory; give the path of a suite .toml file (or a suite name)")
         if not path.is_file():
             raise SuiteError(f"suite file {path} does not exist")
         return path
@@ -341,9 +344,22 @@ def _shape_ids(dataset: Any, shapes: Any, name: str, check: _Checker, where: str
     known = list(dataset.ids("all"))
     bad = [s for s in shapes if s not in known]
     if bad:
-        raise check.fail(where, f"unknown shape id(s) {', '.join(bad)} in dataset {name!r}; "
-                                f"allowed: {', '.join(known[:20])}{' ...' if len(known) > 20 else ''}")
+        raise check.fail(where, f"unknown shape id(s) {', '.join(bad)} in dataset {name!r}; {_shape_hint(dataset, bad, known, splits)}")
     return list(shapes)
+
+
+def _shape_hint(dataset: Any, bad: list[str], known: list[str], splits: tuple[str, ...]) -> str:
+    """All ids when they are few; else the ones a reader most likely meant: the closest matches of
+    the unknown ones, then the test split's ids, and how many there are in all."""
+    if len(known) <= 20:
+        return f"allowed: {', '.join(known)}"
+    close = list(dict.fromkeys(m for b in bad for m in difflib.get_close_matches(b, known, n=5, cutoff=0.6)))
+    test = list(dataset.ids("test")) if "test" in splits else []
+    parts = [f"closest: {', '.join(close)}"] if close else []
+    if test:
+        parts.append(f"test ids: {', '.join(test[:20])}{' ...' if len(test) > 20 else ''}")
+    parts.append(f"{len(known)} ids in all (splits {', '.join(splits)})")
+    return "; ".join(parts)
 
 
 MethodVariant = tuple[str, str, Any, float]  # method name, label, params (canonical JSON values), timeout_s
@@ -406,11 +422,14 @@ def _experiment_settings(exp_name: str, table: Any, defaults: dict, check: _Chec
     for key in ("dataset", "shapes"):
         if key not in merged:
             raise check.fail(where, f"no {key!r}: set it here or in [defaults]")
-    timeout_s = check.positive(merged.get("timeout_s", 600), f"{where}.timeout_s")
-    reps = check.integer(merged.get("repetitions", 1), f"{where}.repetitions", 1)
-    ds_name = check.name(merged["dataset"], core.DATASETS, f"{where}.dataset")
+    def at(key: str) -> str:  # a bad value is reported where it was set
+        return f"{where}.{key}" if key in table else f"[defaults].{key}"
+
+    timeout_s = check.positive(merged.get("timeout_s", 600), at("timeout_s"))
+    reps = check.integer(merged.get("repetitions", 1), at("repetitions"), 1)
+    ds_name = check.name(merged["dataset"], core.DATASETS, at("dataset"))
     dataset = core.DATASETS.get(ds_name)
-    shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, f"{where}.shapes")
+    shapes = _shape_ids(dataset, merged["shapes"], ds_name, check, at("shapes"))
     return _ExperimentSettings(tuple(metric_names), options, timeout_s, reps, ds_name,
                                str(getattr(dataset, "version", "unversioned")), shapes)
 

@@ -34,7 +34,7 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
                                  'params = { inflate = 2.0 }', 'method = "toy-truth"', 'method = "toy-raise"'])
     results, board = tmp_path / "results", tmp_path / "board"
     args = ["--plugin", "readme_sphere_plugin", "--plugin", "shapeuq_testplugin", "--results", str(results)]
-    assert main(["run", str(suite), "--jobs", "2", "--quiet", *args]) == 0
+    assert main(["run", str(suite), "--jobs", "2", "--quiet", *args]) == 3  # some cells failed
     assert main(["publish", "--results", str(results), "--out", str(board)]) == 0
     table = (board / "toy.md").read_text()
     assert "suite: toyrun" in table and "total runtime:" in table and "git revision:" in table and "cores:" in table and "versions:" in table
@@ -180,7 +180,7 @@ def test_export_has_unique_columns_parameters_keys_and_reasons(discovered, tmp_p
                      '[[experiments.toycost.scenarios]]\nscenario = "toy-points"\nparams = { n = 7 }\n')
     results = tmp_path / "results"
     plugins = ["--plugin", "shapeuq_testplugin", "--plugin", "shapeuq_costplugin"]
-    assert main(["run", str(suite), "--jobs", "2", "--quiet", "--results", str(results), *plugins]) == 0
+    assert main(["run", str(suite), "--jobs", "2", "--quiet", "--results", str(results), *plugins]) == 3  # some cells failed
     frames = {}
     for fmt in ("csv", "parquet"):
         out = tmp_path / f"cells.{fmt}"
@@ -258,7 +258,7 @@ def test_status_failed_and_show_cell(discovered, tmp_path, capsys):
     suite = toy_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-raise"', 'method = "toy-normals"'])
     results = tmp_path / "results"
     args = ["--plugin", "shapeuq_testplugin", "--results", str(results)]
-    assert main(["run", str(suite), "--quiet", "--jobs", "2", *args]) == 0
+    assert main(["run", str(suite), "--quiet", "--jobs", "2", *args]) == 3  # some cells failed
     capsys.readouterr()
     assert main(["status", "--failed", *args]) == 0
     out, err = capsys.readouterr()
@@ -325,7 +325,7 @@ def test_show_cell_refit_reproduces_the_stored_numbers(discovered, tmp_path):
 def test_progress_in_a_log_file_names_running_and_failed_cells(discovered, tmp_path, capsys):
     suite = toy_suite(tmp_path, ['method = "toy-mean"\nparams = { sleep_s = 0.3 }', 'method = "toy-raise"'], reps=2)
     assert main(["run", str(suite), "--jobs", "2", "--plugin", "shapeuq_testplugin",
-                 "--results", str(tmp_path / "results")]) == 0
+                 "--results", str(tmp_path / "results")]) == 3  # some cells failed
     err = capsys.readouterr().err.splitlines()  # captured stderr is not a terminal: plain lines
     assert err[0] == f"loading suite {suite} and its methods..."
     assert err[1] == "8 cells to run on 2 worker(s)"
@@ -426,7 +426,7 @@ def test_leaderboard_surface_maps_refit_one_row_per_method(discovered, tmp_path,
                                  'params = { jitter = 3.0 }', 'method = "toy-raise"', 'method = "toy-truth"'])
     results = tmp_path / "results"
     assert main(["run", str(suite), "--quiet", "--jobs", "2", "--plugin", "shapeuq_testplugin",
-                 "--results", str(results)]) == 0
+                 "--results", str(results)]) == 3  # some cells failed
     with Store(results, create=False) as store:
         rows = store.rows()
     monkeypatch.setattr(cellview, "SURFACE_MAP_CONDITIONS", {"toy": None})
