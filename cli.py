@@ -26,7 +26,7 @@ LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "sui
 EXTERNAL_COMMANDS = {
     "train-atlas": ("shapeuq.methods.deepsdf.train", "train the DeepSDF shape atlas (see --help)"),
     "build-cohort": ("shapeuq.datasets.cohort", "build (or find in the cache) the synthetic cohort (see --help)"),
-    "fit-misfit": ("shapeuq.runners.misfit", "fit the misfit-aware predictive on the val hearts (see --help)"),
+    "fit-misfit": ("shapeuq.experiments.fit_misfit", "fit the misfit-aware predictive on the val hearts (see --help)"),
 }
 
 
@@ -35,7 +35,7 @@ def _log(msg: str) -> None:
 
 
 def _discover(args: argparse.Namespace):
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
 
     return discover(tuple(args.plugin or ()))
 
@@ -49,7 +49,7 @@ def cmd_list(args: argparse.Namespace) -> int:
             desc = tomllib.loads((SUITES_DIR / f"{name}.toml").read_text()).get("description", "")
             print(f"{name:<24} {desc}")
         return 0
-    from shapeuq.runners.registry import listing
+    from shapeuq.runners.discovery import listing
 
     found = _discover(args)
     for name, status, detail in listing(args.kind):
@@ -248,7 +248,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 def default_readme(out: str) -> Path | None:
     """The README.md beside the leaderboard folder (e.g. the repository's for `--out leaderboard`),
     when it has a findings block; None otherwise."""
-    from shapeuq.leaderboard.layout import FINDINGS_END
+    from shapeuq.publisher.findings import FINDINGS_END
 
     path = Path(out).resolve().parent / "README.md"
     return path if path.is_file() and FINDINGS_END in path.read_text() else None
@@ -256,7 +256,7 @@ def default_readme(out: str) -> Path | None:
 
 def cmd_publish(args: argparse.Namespace) -> int:
     _log(f"loading the results store {Path(args.results) / 'results.sqlite'}...")
-    from shapeuq.leaderboard.publish import publish
+    from shapeuq.publisher.publish import publish
     from shapeuq.runners.store import Store
 
     if args.plugin:  # a plugin experiment's presentation (layout, figures, findings) is registered by its module
@@ -264,7 +264,7 @@ def cmd_publish(args: argparse.Namespace) -> int:
     readme = None if args.no_readme else (Path(args.readme) if args.readme else default_readme(args.out))
     extra = {}
     if args.surface_maps and not args.no_figures:
-        from shapeuq.runners.cellview import leaderboard_surface_maps
+        from shapeuq.publisher.surface_maps import leaderboard_surface_maps
 
         with Store(args.results, create=False) as store:
             suite = args.suite or (store.runs()[-1]["suite"] if store.runs() else None)
@@ -287,7 +287,8 @@ def cmd_show_cell(args: argparse.Namespace) -> int:
         if getattr(args, flag):
             raise ValueError(f"show cell: --{flag.replace('_', '-')} is for `show shape`")
     _log(f"loading cell {args.id[0]} from {Path(args.results) / 'results.sqlite'}...")  # imports take seconds
-    from shapeuq.runners.cellview import draw_cell, find_row, report
+    from shapeuq.publisher.surface_maps import draw_cell
+    from shapeuq.runners.cellview import find_row, report
     from shapeuq.runners.store import Store
 
     with Store(args.results, create=False) as store:
@@ -415,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", parents=[common, results], help="run a suite (resumes; skips cells already ok)",
                        description="Run the cells of a suite that are not yet ok in the results store.")
-    p.add_argument("suite", help="suite name (runners/suites/NAME.toml) or path to a .toml file")
+    p.add_argument("suite", help="suite name (suites/NAME.toml) or path to a .toml file")
     p.add_argument("--only", metavar="EXPERIMENT[,...]", help="run only these experiments")
     p.add_argument("--methods", metavar="A,B", help="run only these methods (names or labels)")
     p.add_argument("--jobs", type=positive_int, default=None, metavar="N", help="worker processes (default: one per core)")
@@ -428,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("estimate", parents=[common], help="estimate a suite's cost from measured cell times",
                        description="Estimate the core-hours and wall time of a suite from the per-cell "
                                    "(per-phase) times measured in a results store.")
-    p.add_argument("suite", help="suite name (runners/suites/NAME.toml) or path to a .toml file")
+    p.add_argument("suite", help="suite name (suites/NAME.toml) or path to a .toml file")
     p.add_argument("--from", dest="source", default=DEFAULT_RESULTS, metavar="DIR",
                    help=f"results directory with the measured cells (default: {DEFAULT_RESULTS}/)")
     p.add_argument("--workers", type=positive_int, action="append", metavar="N",

@@ -124,7 +124,7 @@ def reference_table(suite: str = "default") -> None:
     from shapeuq.core.types import SURFACES, Context
     from shapeuq.methods.baselines.reference import reference_meshes
     from shapeuq.metrics.geometry import surface_distances
-    from shapeuq.runners import registry as discovery
+    from shapeuq.runners import discovery
     from shapeuq.runners.suite import load_suite
 
     discovery.discover()

@@ -64,7 +64,7 @@ def score_cells(suite_name: str, wanted: list[str]) -> None:
     from shapeuq.core import registry as core
     from shapeuq.core.types import Context, Reconstruction
     from shapeuq.runners.cell import _load_atlas, _time_truth
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
     from shapeuq.runners.suite import load_suite
 
     discover(())

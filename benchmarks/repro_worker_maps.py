@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from shapeuq.runners.execute import run_plan
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import load_suite
     from shapeuq.runners.worker import max_map_count, recycle_limit

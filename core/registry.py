@@ -2,7 +2,7 @@
 
 Each layer registers its pieces with a decorator (`@method("nuts-pyro")`, `@scenario(...)`,
 ...). A duplicate name is an error that names both places. Discovery (importing the built-in
-modules, entry points, `--plugin` modules) lives in `shapeuq.runners.registry`.
+modules, entry points, `--plugin` modules) lives in `shapeuq.runners.discovery`.
 """
 
 from __future__ import annotations

@@ -1,22 +1,23 @@
-"""Experiments: which metric functions (with which options) score the cells of a suite table.
+"""What an experiment is: its cells' metric functions with their options, and how it is shown.
 
-An experiment is a name, a description, the metric functions it runs and its `Presentation` (table
-layout, figures, findings checks: the leaderboard needs no experiment names). `metrics=()` means
-every built-in metric function (those of `shapeuq.*` modules; resolved when a suite is planned),
-so that a plugin's metrics join only the experiments that name them. The paper's experiments
-(Figures 1-5, Table I) and the controls beyond it are registered here, each with the metrics it needs.
+An `Experiment` is a name, a description, the metric functions it runs (`metrics=()` means every
+built-in metric function, those of `shapeuq.metrics`, resolved when a suite is planned, so that a
+plugin's metrics join only the experiments that name them) and its `Presentation` (the table, its
+figures and findings checks, all as direct references). The helpers below are what the built-in
+experiments share: the mesh settings of their metrics and the row filters of their findings.
 """
 
 from __future__ import annotations
 
 import sys
+from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from shapeuq.core.registry import EXPERIMENTS, METRIC_FUNCTIONS, MetricSpec, metric
-from shapeuq.core.types import ObservationError
+from shapeuq.core.registry import EXPERIMENTS, METRIC_FUNCTIONS
+from shapeuq.core.status import Status
 
 
 @dataclass(frozen=True)
@@ -26,10 +27,11 @@ class Presentation:
     title, columns (the headline table's), rank_by, notes, summary: the table.
     figures: fn(ok_rows, out_dir, experiment, load_array) -> Path | list[Path] | None, each drawn
         beside the reliability diagrams that every experiment gets.
-    findings: fn(rows) -> leaderboard.findings.Finding, a claim checked on the published rows.
+    findings: fn(rows) -> publisher.findings.Finding, a claim checked on the published rows.
     extras: fn(rows, tables, fig_dir) -> list[Path], e.g. tables pooled across cells.
-    A reference may be a "module:function" string (imported only when publishing, so that the
-    built-in experiments name leaderboard functions without importing the leaderboard).
+    surface_maps: draw each method's refitted mean surfaces coloured by std and |error|
+        (`shapeuq publish`) for the first condition whose scenario label contains this text
+        ("" = the first condition); None draws none.
     """
 
     title: str = ""
@@ -37,9 +39,17 @@ class Presentation:
     rank_by: str = ""
     notes: tuple[str, ...] = ()
     summary: str = ""
-    figures: tuple[Any, ...] = ()
-    findings: tuple[Any, ...] = ()
-    extras: tuple[Any, ...] = ()
+    figures: tuple[Callable, ...] = ()
+    findings: tuple[Callable, ...] = ()
+    extras: tuple[Callable, ...] = ()
+    surface_maps: str | None = None
+
+    def __post_init__(self) -> None:
+        for part in ("figures", "findings", "extras"):
+            bad = [ref for ref in getattr(self, part) if not callable(ref)]
+            if bad:
+                raise TypeError(f"Presentation.{part} holds {bad[0]!r}, which is not callable; "
+                                "give the function itself (import it in the experiment's module)")
 
 
 @dataclass(frozen=True)
@@ -74,199 +84,50 @@ def register(exp: Experiment) -> Experiment:
     return EXPERIMENTS.add(exp.name, exp, where=f"{caller.f_code.co_filename}:{caller.f_lineno}")
 
 
-RECONSTRUCTION = register(Experiment(
-    name="reconstruction",
-    description="every registered metric on every method: accuracy, calibration, cost",
-))
-
-
-# --- the paper's experiments (Figures 1-5, Table I) -------------------------------------------
 # Mesh-based metrics run at MESH_RESOLUTION (the paper: 128^3) and score at most CALIBRATION_POINTS
 # mesh nodes per surface, so that a cell's scoring stays a few seconds on one core.
 MESH_RESOLUTION = 64
 CALIBRATION_POINTS = 500
-GEOMETRY_NOTE = ("CD: Chamfer distance, unsquared and symmetric (mean of the two directed mean "
-                 "point-to-surface distances, 30,000 area-uniform points per mesh); HD: Hausdorff distance "
-                 "(max of the two directed maxima); HD95: the same with 95th percentiles; all in mm, "
-                 "averaged over the surfaces a method covers.")
-CALIBRATION_NOTE = ("AC/ECE: the paper's eq. (12)-(13) over 20 levels q = 0.05..1.00, on the nodes of each "
-                    "method's own mean/MAP mesh; CRPS in mm (fair sample estimator, Gaussian closed form); "
-                    "sharpness90: mean width of the central 90% interval. A point estimate (MAP) has zero "
-                    "spread, so its ECE is large by construction: it scores geometry, not calibration.")
+MESH = {"resolution": MESH_RESOLUTION}
+CAL = {"resolution": MESH_RESOLUTION, "max_points": CALIBRATION_POINTS}
 REFERENCE_NOTE = ("Rows marked (reference) know the ground truth: `oracle` is calibrated by construction, "
                   "`overconfident` has the same mean and a std divided by 4, `error-oracle`'s std is its own "
                   "true error (AUSE 0, Spearman 1 by construction, yet not calibrated).")
-_MESH = {"resolution": MESH_RESOLUTION}
-_CAL = {"resolution": MESH_RESOLUTION, "max_points": CALIBRATION_POINTS}
+# the paper's samplers, the DeepSDF methods and the baselines, as the findings group them
+SAMPLERS = ("laplace", "hmc-pyro", "nuts-pyro", "hmc-numpyro", "nuts-numpyro")
+DEEPSDF = (*SAMPLERS, "nuts-numpyro-warm", "deepsdf-map")
 
 
-@metric("spsr_nodes", columns=[
-    MetricSpec("ece_on_spsr_nodes", "", "lower",
-               "ECE of the method's predictive on the nodes of SPSR's mean mesh of the same observation"),
-    MetricSpec("crps_on_spsr_nodes_mm", "mm", "lower", "CRPS on the nodes of SPSR's mean mesh"),
-])
-def spsr_nodes(shape, observation, reconstruction, *, grid: int = 32, max_points: int = CALIBRATION_POINTS,
-               seed: int = 0) -> dict[str, float]:
-    """Score any method on the nodes of the SPSR mean mesh (the paper's Fig. 4 comparison).
-
-    SPSR is refitted here on the same observation (deterministic), so every method of a
-    `baselines` cell is evaluated on the same nodes; surfaces both cover are pooled.
-    """
-    from shapeuq.core.types import Context
-    from shapeuq.metrics.calibration import achieved_coverage, concat_predictives, crps, ece
-    from shapeuq.metrics.geometry import reconstruction_mesh
-    from shapeuq.methods.baselines.spsr import SPSR
-
-    if observation.normals is None:
-        raise ObservationError("SPSR's nodes need oriented normals; this observation has none")
-    ref = SPSR(SPSR.make_params({"grid": grid})).run(observation, Context(seed=seed))
-    surfaces = sorted(set(ref.covers) & set(reconstruction.covers))
-    if not surfaces:
-        raise ObservationError("the method and SPSR cover no common surface")
-    rng = np.random.default_rng(seed)
-    preds, truths = [], []
-    for s in surfaces:
-        nodes = reconstruction_mesh(ref, s, None)[0]  # an open SPSR level set: EmptyMeshError, the metric not scored
-        if len(nodes) > max_points:
-            nodes = nodes[np.sort(rng.choice(len(nodes), size=max_points, replace=False))]
-        preds.append(reconstruction.predictive(nodes, s))
-        truths.append(shape.sdf(nodes, s))
-    pred, truth = concat_predictives(preds), np.concatenate(truths)
-    return {"ece_on_spsr_nodes": ece(achieved_coverage(pred, truth)),
-            "crps_on_spsr_nodes_mm": float(np.mean(crps(pred, truth)))}
+def ok_rows(rows: list[dict], experiment: str) -> list[dict]:
+    """The experiment's ok rows of non-reference methods (what the findings judge)."""
+    return [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK and not r["reference"]]
 
 
-SPARSITY = register(Experiment(
-    name="sparsity",
-    description="Fig. 1: NUTS from 20 l LV points in the lower l/5 of the y-range; error and std at MMSE nodes",
-    metrics=("geometry", "calibration", "localisation", "node_errors", "sampling", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL, "node_errors": _MESH},
-    show=Presentation(
-        "Sparsity (the paper's Fig. 1)",
-        ("abs_sdf_nodes_mm", "node_abs_sdf_median_mm", "node_std_median_mm", "mean_std_mm", "cd_mm", "ece",
-         "crps_mm", "runtime_s"),
-        "abs_sdf_nodes_mm", (GEOMETRY_NOTE, CALIBRATION_NOTE),
-        "NUTS from 20 l LV points in the lower l/5 of the y-range (l = 1..5); MMSE mesh nodes.",
-        figures=("shapeuq.leaderboard.figures:error_std_boxplots",),
-        findings=("shapeuq.leaderboard.findings:sparsity",)),
-))
-SAMPLERS = register(Experiment(
-    name="samplers",
-    description="Fig. 2: Laplace, HMC and NUTS on Pyro and NumPyro; AC over 20 levels, ECE, CRPS, sharpness",
-    metrics=("calibration", "localisation", "geometry", "sampling", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
-    show=Presentation(
-        "Samplers (the paper's Fig. 2)",
-        ("ece", "crps_mm", "sharpness90_mm", "mean_std_mm", "rhat_max", "ess_bulk_mean", "cd_mm", "runtime_s"),
-        "ece", (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE),
-        "Laplace (multimodal), HMC and NUTS on Pyro and NumPyro, on the same observations.",
-        figures=("shapeuq.leaderboard.figures:ac_boxplots_by_condition",),
-        findings=("shapeuq.leaderboard.findings:samplers", "shapeuq.leaderboard.findings:localisation")),
-))
-COST = register(Experiment(
-    name="cost",
-    description="Table I: one chain, 50 warm-up, 50/100/500 samples; mean ESS, runtime, function evaluations",
-    metrics=("sampling", "cost"),
-    show=Presentation(
-        "Cost (the paper's Table I)",
-        ("ess_bulk_mean", "runtime_s", "grad_evals", "ess_per_s", "ess_per_grad", "warmup_s", "sampling_s",
-         "peak_rss_mb"),
-        "ess_per_s",
-        ("One chain, 50 warm-up steps, 50/100/500 samples; one CPU thread per cell (the paper used a GPU). "
-         "ESS: ArviZ bulk ESS (rank-normalised), mean over the latent dimensions.",),
-        "Effective sample size, wall time and gradient evaluations per sampler and engine.",
-        figures=("shapeuq.leaderboard.figures:ess_and_cost",)),
-))
-MULTICHAMBER = register(Experiment(
-    name="multichamber",
-    description="Fig. 3: 200 LV points only; CD/HD of the inferred RV, RV certainty map against the true RV",
-    metrics=("geometry", "rv_certainty", "cost"),
-    metric_options={"geometry": _MESH},
-    show=Presentation(
-        "Multichamber (the paper's Fig. 3)",
-        ("cd_rv_endo_mm", "hd_rv_endo_mm", "cd_rv_epi_mm", "hd_rv_epi_mm", "rv_cert_precision",
-         "rv_cert_recall", "rv_cert_f1", "cd_lv_endo_mm", "runtime_s"),
-        "cd_rv_endo_mm",
-        (GEOMETRY_NOTE, "RV certainty: on a grid of spacing h around the true RV, voxels where |SDF_RV| < h in "
-                        "at least half of the posterior samples; precision = their fraction within 2h of the "
-                        "true RV endocardium, recall = the fraction of true-surface voxels placed within 2h."),
-        "200 LV points only: how well is the unobserved RV inferred?",
-        figures=("shapeuq.leaderboard.figures:rv_certainty",)),
-))
-BASELINES = register(Experiment(
-    name="baselines",
-    description="Fig. 4: SPSR and BSSD (oracle/estimated normals) against the DeepSDF samplers",
-    metrics=("calibration", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL, "calibration_distance": _CAL},
-    show=Presentation(
-        "Baselines (the paper's Fig. 4)",
-        ("ece", "ece_dist", "crps_mm", "crps_dist_mm", "sharpness90_mm", "cd_mm", "hd_mm", "ece_on_spsr_nodes", "runtime_s"),
-        "ece",
-        (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE,
-         "SPSR and BSSD need oriented normals (oracle or estimated with open3d); neither implicit is a "
-         "distance: ece/crps score the raw implicit and its std (as the paper does), ece_dist/crps_dist divide "
-         "mean and std by |grad mean| to express them in mm (the methods `spsr-dist`/`bssd-dist` do the same). "
-         "ece_on_spsr_nodes: each method's predictive on the nodes of SPSR's mean mesh (a 32^3 SPSR fit of the "
-         "same observation), as the paper compares."),
-        "Uncertainty-aware surface reconstruction without a shape prior, on the same observations.",
-        figures=("shapeuq.leaderboard.figures:ac_boxplots_by_condition",),
-        findings=("shapeuq.leaderboard.findings:baselines",)),
-))
-NOISE = register(Experiment(
-    name="noise",
-    description="Fig. 5: 100 LV points with injected noise; zeta^2 fixed or sampled jointly (prior U(0, 10))",
-    metrics=("calibration", "localisation", "geometry", "noise", "sampling", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
-    show=Presentation(
-        "Noise (the paper's Fig. 5)",
-        ("zeta2_mean", "ece", "crps_mm", "mean_std_mm", "cd_mm", "runtime_s"),
-        "ece",
-        (CALIBRATION_NOTE, "zeta2_mean: posterior mean of the noise variance zeta^2 (prior U(0, 10) mm^2) when it "
-                           "is sampled jointly with the latent code."),
-        "100 LV points with injected noise sigma_in along the normal; zeta^2 fixed or inferred.",
-        figures=("shapeuq.leaderboard.figures:ac_boxplots_by_condition", "shapeuq.leaderboard.figures:zeta2_scatter"),
-        findings=("shapeuq.leaderboard.findings:noise",)),
-))
-WELLSPECIFIED = register(Experiment(
-    name="wellspecified",
-    description=("control: observations from the atlas itself (z* from the data prior, s_k = S(x_k, z*) + "
-                 "N(0, zeta^2), truth S(., z*)); what remains miscalibrated is inference error, not misfit"),
-    metrics=("calibration", "near_surface", "control", "localisation", "sampling", "cost"),
-    metric_options={"calibration": _CAL, "localisation": _CAL, "control": _CAL},
-    show=Presentation(
-        "Well-specified control: data from the atlas itself",
-        ("ece", "ece_floor", "ece_near", "crps_mm", "mean_std_mm", "spearman_std_err", "rhat_max", "ess_bulk_mean",
-         "runtime_s"),
-        "ece",
-        (CALIBRATION_NOTE, "Truth S(., z*) with z* drawn from the atlas's data prior; observations "
-                           "s_k = S(x_k, z*) + N(0, 4 mm^2) at 100 points on its four surfaces; ordinary likelihood "
-                           "with the true zeta^2. ece_floor: the ECE the predictive gets against one of its own "
-                           "held-out draws (what one replicate's ECE cannot go below); ece_near: at points within "
-                           "2 mm of the true surfaces."),
-        "Observations generated by the model the samplers assume: what stays miscalibrated is inference error.",
-        findings=("shapeuq.leaderboard.findings:wellspecified",),
-        extras=("shapeuq.leaderboard.control:add_to_tables",)),
-))
-MISFIT = register(Experiment(
-    name="misfit",
-    description=("fits on the cohort's val split that the misfit model is fitted from (`shapeuq fit-misfit`): "
-                 "per-point residuals, std, data distance and surface"),
-    metrics=("misfit_data", "calibration"),
-    metric_options={"misfit_data": _CAL, "calibration": _CAL},
-))
-OOD = register(Experiment(
-    name="ood",
-    description=("out of distribution: the same observation model on healthy and pathological test hearts; "
-                 "do the std and the AUSE say where the reconstruction is less reliable?"),
-    metrics=("calibration", "localisation", "geometry", "cost"),
-    metric_options={"geometry": _MESH, "calibration": _CAL, "localisation": _CAL},
-    show=Presentation(
-        "Out of distribution: pathological hearts",
-        ("ece", "mean_std_mm", "ause", "ause_const", "spearman_std_err", "crps_mm", "cd_mm", "runtime_s"),
-        "ece",
-        (CALIBRATION_NOTE, GEOMETRY_NOTE, "The findings compare each method's std, CRPS and AUSE here with "
-                                          "its rows on the healthy hearts (the samplers experiment's, same "
-                                          "observation model, when this suite's ood experiment has no healthy hearts)."),
-        "Pathological test hearts (dilated, hypertrophic, RV-dilated), 100 points on all four surfaces.",
-        findings=("shapeuq.leaderboard.findings:ood",)),
-))
+def trend(xs, ys) -> tuple[float, float]:
+    """Spearman's rho and its p-value."""
+    from scipy.stats import spearmanr
+
+    rho, p = spearmanr(xs, ys)
+    return float(rho), float(p)
+
+
+def label_means(rows: list[dict], experiment: str, keep) -> dict[str, dict[str, float]]:
+    """method label -> column -> mean over the experiment's ok rows that `keep(row)` accepts, for the
+    localisation columns the findings compare."""
+    acc = defaultdict(lambda: defaultdict(list))
+    for r in ok_rows(rows, experiment):
+        if keep(r):
+            for col in ("ece", "spearman_std_err", "ause", "ause_const", "mean_std_mm", "crps_mm"):
+                if r["metrics"].get(col) is not None:
+                    acc[r["method_label"]][col].append(r["metrics"][col])
+    return {label: {c: float(np.mean(v)) for c, v in cols.items()} for label, cols in acc.items()}
+
+
+def healthy(shape_id: str) -> bool:
+    """A healthy cohort heart (`datasets.cohort.kind_of`); ids of other datasets count as not healthy."""
+    from shapeuq.datasets.cohort import kind_of
+
+    try:
+        return kind_of(shape_id) == "healthy"
+    except ValueError:
+        return False

@@ -1,11 +1,13 @@
-"""`shapeuq fit-misfit`: fit the misfit-aware predictive of the DeepSDF methods on validation hearts.
+"""`misfit` and `shapeuq fit-misfit`: fit the misfit-aware predictive of the DeepSDF methods on validation hearts.
+
+The `misfit` experiment runs the `misfit_data` metric (per-point residuals, std, data distance
+and surface) on the fits the model is fitted from.
 
 Runs each method of METHODS (the default suite's settings under the ordinary likelihood, whose
 posterior is sharp and whose mean follows the data: the field then carries the misfit; predictive
-"latent") on sparse
-observations (SCENARIOS) of the cohort's `val` hearts, which neither train the atlas nor are
-tested, through the ordinary runner (resumable, results in their own store), collects the
-per-point residuals and features of the `misfit_data` metric, fits one
+"latent") on sparse observations (SCENARIOS) of the cohort's `val` hearts, which neither train
+the atlas nor are tested, through the ordinary runner (resumable, results in their own store),
+collects the per-point residuals and features of the `misfit_data` metric, fits one
 `methods.deepsdf.misfit.MisfitModel` per method by maximum likelihood and writes them beside the
 atlas checkpoint (`<atlas>.misfit.json`) with their provenance.
 """
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from shapeuq.core.status import Status
+from shapeuq.experiments.base import CAL, Experiment, register
 
 SAMPLER = 'chains = 2, warmup = 50, samples = 100, n_predictive = 100, prior = "data", likelihood = "sum"'
 METHODS = {
@@ -30,6 +33,14 @@ METHODS = {
 DEFAULT_METHODS = ("laplace", "nuts-numpyro")
 SCENARIOS = (("surface_points", "n = 100"), ("lv_only", "n = 100"))
 SPLIT = "val"
+
+MISFIT = register(Experiment(
+    name="misfit",
+    description=("fits on the cohort's val split that the misfit model is fitted from (`shapeuq fit-misfit`): "
+                 "per-point residuals, std, data distance and surface"),
+    metrics=("misfit_data", "calibration"),
+    metric_options={"misfit_data": CAL, "calibration": CAL},
+))
 
 
 def suite_text(atlas: str, methods: dict[str, str], split: str = SPLIT) -> str:
@@ -83,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     from shapeuq.methods.deepsdf.atlas import load_atlas
     from shapeuq.methods.deepsdf.misfit import fit_misfit, model_key, normalised, save_models
     from shapeuq.runners.execute import run_plan
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import load_suite
 

@@ -1,5 +1,7 @@
-"""The well-specified control beside the hearts: inference error and model misfit read apart.
+"""`wellspecified`: the control on data from the atlas itself; inference error and model misfit read apart.
 
+Observations come from the model the samplers assume (z* from the atlas's data prior,
+s_k = S(x_k, z*) + N(0, zeta^2), truth S(., z*)), so what stays miscalibrated is inference error.
 `control_summary` pools the `wellspecified` experiment per method: the coverage of all its
 replicates pooled (mean AC(q) over cells, then ECE), the mean single-replicate ECE with its Monte
 Carlo floor (`ece_floor`), the ECE near the surfaces and the SBC ranks' uniformity test.
@@ -16,9 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeuq.core.status import Status
+from shapeuq.experiments.base import CAL, Experiment, Presentation, ok_rows, register
 from shapeuq.metrics.calibration import LEVELS, ece, level_column
 from shapeuq.metrics.control import SBC_DIRECTIONS, SBC_DRAWS, sbc_uniformity
+from shapeuq.publisher.findings import Finding
+from shapeuq.publisher.layout import CALIBRATION_NOTE
 
 EXPERIMENT = "wellspecified"
 HEARTS_EXPERIMENT = "samplers"
@@ -37,10 +41,6 @@ class ControlRow:
     sbc_p: float | None
 
 
-def _ok(rows: list[dict], experiment: str) -> list[dict]:
-    return [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK and not r["reference"]]
-
-
 def _mean(xs) -> float | None:
     xs = [float(x) for x in xs if x is not None]
     return float(np.mean(xs)) if xs else None
@@ -49,7 +49,7 @@ def _mean(xs) -> float | None:
 def control_summary(rows: list[dict]) -> list[ControlRow]:
     """One ControlRow per method label of the control experiment (labels in the order they come)."""
     by: dict[str, list[dict]] = defaultdict(list)
-    for r in _ok(rows, EXPERIMENT):
+    for r in ok_rows(rows, EXPERIMENT):
         if all(level_column(q) in r["metrics"] for q in LEVELS):
             by[r["method_label"]].append(r)
     out = []
@@ -91,7 +91,7 @@ def control_lines(summary: list[ControlRow]) -> list[str]:
 def beside_hearts(rows: list[dict], summary: list[ControlRow]) -> list[str]:
     """Markdown: each control method's pooled control ECE next to its ECE on the hearts (samplers rows)."""
     hearts: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    for r in _ok(rows, HEARTS_EXPERIMENT):
+    for r in ok_rows(rows, HEARTS_EXPERIMENT):
         if "ece" in r["metrics"]:
             hearts[r["method"]][r["method_label"]].append(r["metrics"]["ece"])
     if not summary or not hearts:
@@ -112,11 +112,11 @@ def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
     shown = [c for c in summary if len(c.ranks)]
     if not shown:
         return None
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from scipy.stats import binom
+
+    from shapeuq.publisher.figures import pyplot, save_figure
+
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, len(shown), figsize=(2.6 * len(shown), 2.4), sharey=True, squeeze=False)
     for ax, c in zip(axes[0], shown):
@@ -130,10 +130,7 @@ def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
         ax.set_title(f"{c.label}\nn = {n}, p = {p:.2f}", fontsize=8)
     axes[0][0].set_ylabel("ranks per bin")
     fig.suptitle("SBC rank histograms (grey: 95% band of a uniform histogram)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None) -> list[Path]:
@@ -149,3 +146,45 @@ def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None) -> list[
         tables[HEARTS_EXPERIMENT].extra = ["### Inference error or model misfit? The control beside the hearts", ""] + beside
     made = sbc_histograms(summary, fig_dir / f"{EXPERIMENT}_sbc.png") if fig_dir is not None else None
     return [made] if made is not None else []
+
+
+CONTROL_ECE, CONTROL_REPLICATES = 0.03, 6
+
+
+def wellspecified_finding(rows) -> Finding:
+    """Every sampler's coverage pooled over enough replicates of the control is calibrated."""
+    claim = (f"with data from the atlas itself, every sampler's coverage pooled over >= {CONTROL_REPLICATES} "
+             f"replicates is calibrated (ECE <= {CONTROL_ECE})")
+    summary = control_summary(rows)
+    if not summary:
+        return Finding("wellspecified", claim, "not enough cells", "no control cell finished")
+    enough = [c for c in summary if c.replicates >= CONTROL_REPLICATES]
+    good = [c for c in enough if c.pooled_ece <= CONTROL_ECE]
+    verdict = ("not enough cells" if not enough else "agrees" if len(good) == len(summary) else
+               "partly agrees" if good else "disagrees")
+    text = ", ".join(f"{c.label} {c.pooled_ece:.3f} ({c.replicates} replicates; one replicate {c.mean_ece:.3f}, "
+                     f"floor {c.floor:.3f}" + (f", SBC p {c.sbc_p:.2f}" if c.sbc_p is not None else "") + ")"
+                     for c in summary if c.floor is not None)
+    return Finding("wellspecified", claim, verdict, f"pooled ECE: {text}.")
+
+
+WELLSPECIFIED = register(Experiment(
+    name=EXPERIMENT,
+    description=("control: observations from the atlas itself (z* from the data prior, s_k = S(x_k, z*) + "
+                 "N(0, zeta^2), truth S(., z*)); what remains miscalibrated is inference error, not misfit"),
+    metrics=("calibration", "near_surface", "control", "localisation", "sampling", "cost"),
+    metric_options={"calibration": CAL, "localisation": CAL, "control": CAL},
+    show=Presentation(
+        "Well-specified control: data from the atlas itself",
+        ("ece", "ece_floor", "ece_near", "crps_mm", "mean_std_mm", "spearman_std_err", "rhat_max", "ess_bulk_mean",
+         "runtime_s"),
+        "ece",
+        (CALIBRATION_NOTE, "Truth S(., z*) with z* drawn from the atlas's data prior; observations "
+                           "s_k = S(x_k, z*) + N(0, 4 mm^2) at 100 points on its four surfaces; ordinary likelihood "
+                           "with the true zeta^2. ece_floor: the ECE the predictive gets against one of its own "
+                           "held-out draws (what one replicate's ECE cannot go below); ece_near: at points within "
+                           "2 mm of the true surfaces."),
+        "Observations generated by the model the samplers assume: what stays miscalibrated is inference error.",
+        findings=(wellspecified_finding,),
+        extras=(add_to_tables,)),
+))

@@ -21,11 +21,12 @@ from typing import Any
 
 from shapeuq.core.registry import MetricSpec
 from shapeuq.core.status import Status
-from shapeuq.leaderboard import figures as figs
-from shapeuq.leaderboard.findings import findings as compute_findings
-from shapeuq.leaderboard.html import Section, render_html
-from shapeuq.leaderboard.layout import CI_NOTE, layout_for, presentation, resolve, write_findings_block
-from shapeuq.leaderboard.stats import Summary, bootstrap_mean
+from shapeuq.publisher.bootstrap import Summary, bootstrap_mean
+from shapeuq.publisher.figures import calibration_curves
+from shapeuq.publisher.findings import findings as compute_findings
+from shapeuq.publisher.findings import write_findings_block
+from shapeuq.publisher.html import Section, render_html
+from shapeuq.publisher.layout import CI_NOTE, layout_for, presentation
 from shapeuq.runners.store import Store
 
 MISSING = "—"
@@ -327,10 +328,10 @@ def write_csv(table: Table, path: Path) -> None:
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
     """The reliability diagrams (a panel per condition), then the figures the experiment declares."""
     ok = [r for r in rows if r["status"] == Status.OK]
-    made = [figs.calibration_curves(ok, out / f"{exp}_calibration.png", exp)]
+    made = [calibration_curves(ok, out / f"{exp}_calibration.png", exp)]
     show = presentation(exp)
-    for ref in (show.figures if show is not None else ()):
-        drawn = resolve(ref)(ok, out, exp, load)
+    for draw in (show.figures if show is not None else ()):
+        drawn = draw(ok, out, exp, load)
         made += drawn if isinstance(drawn, list) else [drawn]
     return [p for p in made if p is not None]
 
@@ -340,8 +341,8 @@ def _extras(tables: dict[str, Table], rows: list[dict], fig_dir: Path | None) ->
     out: dict[str, list[Path]] = {}
     for exp in tables:
         show = presentation(exp)
-        for ref in (show.extras if show is not None else ()):
-            out.setdefault(exp, []).extend(resolve(ref)(rows, tables, fig_dir))
+        for extra in (show.extras if show is not None else ()):
+            out.setdefault(exp, []).extend(extra(rows, tables, fig_dir))
     return out
 
 

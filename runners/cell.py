@@ -24,7 +24,7 @@ from shapeuq.core import timing
 from shapeuq.core.status import Status
 from shapeuq.core.types import Context, Method, MethodUnavailable, Observation, ObservationError, Reconstruction
 from shapeuq.metrics.geometry import EmptyMeshError
-from shapeuq.runners import registry as discovery
+from shapeuq.runners import discovery
 from shapeuq.runners.result import CellResult, now
 from shapeuq.runners.suite import Cell
 

@@ -1,7 +1,8 @@
 """Discovery: fill the core registries from built-in modules, entry points and `--plugin` modules.
 
-`discover()` imports every built-in module, the entry points of group `shapeuq.methods` and
-any `--plugin` module names. A module that is missing or fails to import is reported as
+`discover()` imports every built-in module (the lower layers' modules of BUILTIN_MODULES and
+every module of the experiments package, EXPERIMENT_PACKAGE, so that a new experiment is found
+without an edit here), the entry points of group `shapeuq.methods` and any `--plugin` module names. A module that is missing or fails to import is reported as
 unavailable with its reason instead of breaking the CLI; a method whose `requires` modules
 are missing is listed as unavailable too. `origin(kind, name)` tells which module registered
 a name, so that a worker process imports only what a cell needs.
@@ -11,7 +12,9 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import importlib.util
 import os
+import pkgutil
 import sys
 import traceback
 from dataclasses import dataclass, field
@@ -37,8 +40,9 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.methods.baselines.bssd",
     "shapeuq.methods.baselines.geospsr",
     "shapeuq.methods.deepsdf.draws",
-    "shapeuq.runners.experiments",
 )
+#: discovery imports every module of this package (the layer above the runners: named, never imported here)
+EXPERIMENT_PACKAGE = "shapeuq.experiments"
 ENTRY_POINT_GROUP = "shapeuq.methods"
 
 KINDS: dict[str, core.Registry] = {
@@ -102,6 +106,7 @@ def discover(plugins: tuple[str, ...] | list[str] = (), *, builtins: bool = True
     if builtins:
         for mod in BUILTIN_MODULES:
             import_module(mod)
+        discover_experiments()
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
         key = f"{ep.value} (entry point {ep.name!r})"
         if ep.module in _STATE.imported:
@@ -127,6 +132,20 @@ def discover(plugins: tuple[str, ...] | list[str] = (), *, builtins: bool = True
                 "give an importable module name (its folder must be on PYTHONPATH)"
             ) from exc
     return _STATE
+
+
+def experiment_modules() -> list[str]:
+    """The modules of EXPERIMENT_PACKAGE, sorted by name."""
+    spec = importlib.util.find_spec(EXPERIMENT_PACKAGE)
+    if spec is None or not spec.submodule_search_locations:
+        return []
+    return sorted(f"{EXPERIMENT_PACKAGE}.{m.name}" for m in pkgutil.iter_modules(spec.submodule_search_locations))
+
+
+def discover_experiments() -> None:
+    """Import every module of the experiments package (idempotent; a failure is recorded as unavailable)."""
+    for mod in experiment_modules():
+        import_module(mod)
 
 
 def origin(kind: str, name: str) -> str:

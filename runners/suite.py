@@ -35,14 +35,14 @@ import numpy as np
 
 from shapeuq.core import registry as core
 from shapeuq.core.params import ParamError, coerce, function_specs
-from shapeuq.runners import registry as discovery
+from shapeuq.runners import discovery
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-SUITES_DIR = Path(__file__).parent / "suites"
+SUITES_DIR = Path(__file__).resolve().parents[1] / "suites"  # suites/ at the repository root
 SPLITS = ("train", "test", "all")  # a dataset may declare its own with a `split_names` attribute
 TOP_KEYS = ("name", "description", "seed", "atlas", "defaults", "experiments")
 DEFAULT_KEYS = ("timeout_s", "repetitions", "dataset", "shapes")
@@ -168,7 +168,7 @@ class Suite:
 
 
 def suite_path(name_or_path: str) -> Path:
-    """A suite name (a file in runners/suites/) or a path to a TOML file."""
+    """A suite name (a file in SUITES_DIR, the repository's `suites/`) or a path to a TOML file."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
         if path.is_dir():

@@ -24,7 +24,7 @@ import pytest
 
 from shapeuq.core import registry as core
 from shapeuq.core.types import SURFACES, Context, MethodUnavailable, Observation, ObservationError, Reconstruction
-from shapeuq.runners.registry import discover, method_unavailable
+from shapeuq.runners.discovery import discover, method_unavailable
 
 discover()
 
@@ -238,7 +238,7 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_
 import numpy as np
 from shapeuq.core import registry as core
 from shapeuq.core.types import Context
-from shapeuq.runners.registry import discover
+from shapeuq.runners.discovery import discover
 from shapeuq.datasets.cohort import get_shape
 from shapeuq.methods.deepsdf.atlas import load_atlas
 discover()

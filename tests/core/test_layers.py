@@ -1,20 +1,28 @@
-"""The import direction of docs/design.md: core -> datasets -> methods -> metrics -> runners -> leaderboard,
-with the command line (`shapeuq.cli`) above them all.
+"""The import direction of docs/design.md: core -> datasets -> methods -> metrics -> runners -> publisher
+-> experiments, with the command line (`shapeuq.cli`) above them all.
 
-Read from the source (every `import shapeuq.X` / `from shapeuq.X ...`, also inside functions), so a
-backwards import fails here before it becomes an import cycle or drags torch into the metrics.
+Read from the source (every `import shapeuq.X` / `from shapeuq.X ...`, also inside functions, and
+every string that names a shapeuq module), so a backwards import fails here before it becomes an
+import cycle or drags torch into the metrics, and a dependency cannot hide in a "module:function"
+string resolved at run time.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-ORDER = ("core", "datasets", "methods", "metrics", "runners", "leaderboard")
+ORDER = ("core", "datasets", "methods", "metrics", "runners", "publisher", "experiments")
 #: Layers a layer must not import although they stand before it (CONTRIBUTING.md): the metrics
 #: score any method through the Reconstruction type only.
 FORBIDDEN = {"metrics": ("methods",)}
+#: The one upward name: discovery imports every module of the experiments package (as it imports
+#: entry points and --plugin modules), so that a new experiment needs no edit of the runners.
+DISCOVERY = ("runners/discovery.py", "shapeuq.experiments")
+MODULE_NAME = re.compile(r"^shapeuq(\.[A-Za-z_]\w*)+$")
+MODULE_FUNCTION = re.compile(r"^shapeuq(\.[A-Za-z_]\w*)+:[A-Za-z_]\w*$")
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -30,19 +38,42 @@ def _imports(path: Path) -> list[tuple[int, str]]:
     return found
 
 
+def _strings(path: Path) -> list[tuple[int, str]]:
+    """String constants that name a shapeuq module, or a function as "module:function"."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    return [(node.lineno, node.value) for node in ast.walk(tree) if isinstance(node, ast.Constant)
+            and isinstance(node.value, str) and (MODULE_NAME.match(node.value) or MODULE_FUNCTION.match(node.value))]
+
+
+def _backwards(layer: str, module: str) -> str | None:
+    """The layer `module` belongs to when `layer` must not reach it, else None."""
+    parts = module.partition(":")[0].split(".")
+    if parts[0] != "shapeuq" or len(parts) < 2 or parts[1] not in ORDER:
+        return None
+    target = parts[1]
+    if ORDER.index(target) > ORDER.index(layer) or target in FORBIDDEN.get(layer, ()):
+        return target
+    return None
+
+
+def _sources() -> list[Path]:
+    tops = [p for p in ROOT.iterdir() if p.name != "tests" and not p.name.startswith(".")]
+    return [p for top in tops for p in ([top] if top.suffix == ".py" else sorted(top.rglob("*.py")))]
+
+
 def _violations() -> list[str]:
     bad = []
     for layer in ORDER:
         for path in sorted((ROOT / layer).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
             for line, module in _imports(path):
-                parts = module.split(".")
-                if parts[0] != "shapeuq" or len(parts) < 2 or parts[1] not in ORDER:
-                    continue
-                target = parts[1]
-                backwards = ORDER.index(target) > ORDER.index(layer)
-                if backwards or target in FORBIDDEN.get(layer, ()):
+                target = _backwards(layer, module)
+                if target:
                     bad.append(f"{rel}:{line} imports {module} ({layer} must not import {target})")
+            for line, text in _strings(path):
+                target = _backwards(layer, text)
+                if target and (rel, text) != DISCOVERY:
+                    bad.append(f"{rel}:{line} names {text!r} ({layer} must not reach {target})")
     return bad
 
 
@@ -51,10 +82,26 @@ def test_import_direction():
     assert not bad, "backwards imports:\n" + "\n".join(bad)
 
 
+def test_no_module_function_strings():
+    """Code names what it calls by reference: a "module:function" string hides a dependency from
+    the direction check above and fails only when it is resolved."""
+    bad = [f"{path.relative_to(ROOT).as_posix()}:{line} {text!r}"
+           for path in _sources() for line, text in _strings(path) if MODULE_FUNCTION.match(text)]
+    assert not bad, "import the function instead of naming it in a string:\n" + "\n".join(bad)
+
+
+def test_the_checks_see_strings():
+    """The string checks catch what they are for (a guard against a check that can never fail)."""
+    assert _backwards("runners", "shapeuq.publisher.figures:calibration_curves") == "publisher"
+    assert _backwards("publisher", "shapeuq.experiments.sparsity") == "experiments"
+    assert _backwards("experiments", "shapeuq.publisher.figures:pyplot") is None
+    assert MODULE_FUNCTION.match("shapeuq.experiments.noise:noise_finding")
+    assert not MODULE_FUNCTION.match("shapeuq.experiments.noise") and MODULE_NAME.match("shapeuq.experiments.noise")
+
+
 def test_nothing_imports_the_cli():
     """The CLI is the top of the graph: only tests import `shapeuq.cli` (benchmarks and scripts run it)."""
-    tops = [p for p in ROOT.iterdir() if p.name != "tests" and not p.name.startswith(".")]
-    paths = [p for top in tops for p in ([top] if top.suffix == ".py" else sorted(top.rglob("*.py")))]
+    paths = _sources()
     assert ROOT / "runners" / "cell.py" in paths
     bad = [f"{path.relative_to(ROOT).as_posix()}:{line} imports {module}"
            for path in paths for line, module in _imports(path)
@@ -67,3 +114,9 @@ def test_core_imports_only_core():
         for line, module in _imports(path):
             assert not module.startswith("shapeuq.") or module.startswith("shapeuq.core"), \
                 f"{path.name}:{line} imports {module}; core/ imports nothing else of shapeuq"
+
+
+def test_leaderboard_holds_no_code():
+    """`leaderboard/` is what `shapeuq publish` writes; the code that writes it is `publisher/`."""
+    code = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "leaderboard").rglob("*.py"))
+    assert not code, f"code in the published folder: {', '.join(code)}; put it in publisher/ or experiments/"

@@ -118,7 +118,7 @@ def test_predictive_adds_the_field_variance(tiny_atlas_copy):
 
 
 def test_cell_keys_follow_the_misfit_file(tmp_path, tiny_atlas_copy):
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
     from shapeuq.runners.suite import load_suite
 
     _, ckpt = tiny_atlas_copy

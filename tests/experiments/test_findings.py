@@ -2,7 +2,12 @@
 
 import numpy as np
 
-from shapeuq.leaderboard.findings import findings, localisation, noise, ood, samplers, sparsity, wellspecified
+from shapeuq.experiments.noise import noise_finding
+from shapeuq.experiments.ood import ood_finding
+from shapeuq.experiments.samplers import localisation_finding, samplers_finding
+from shapeuq.experiments.sparsity import sparsity_finding
+from shapeuq.experiments.wellspecified import wellspecified_finding
+from shapeuq.publisher.findings import findings
 from shapeuq.metrics.calibration import LEVELS, level_column
 
 
@@ -16,19 +21,19 @@ def test_sparsity_trend_verdicts():
     falling = [row("sparsity", "nuts", {"abs_sdf_nodes_mm": 3 - 0.4 * lv, "mean_std_mm": 2 - 0.3 * lv}, level=lv)
                for lv in range(1, 6)]
     rising = [row("sparsity", "nuts", {"abs_sdf_nodes_mm": lv, "mean_std_mm": lv}, level=lv) for lv in range(1, 6)]
-    assert sparsity(falling).verdict == "agrees"
-    assert sparsity(rising).verdict == "disagrees"
-    assert sparsity(falling[:2]).verdict == "not enough cells"
+    assert sparsity_finding(falling).verdict == "agrees"
+    assert sparsity_finding(rising).verdict == "disagrees"
+    assert sparsity_finding(falling[:2]).verdict == "not enough cells"
 
 
 def test_samplers_and_noise_verdicts():
     good = [row("samplers", "nuts-numpyro", {"ece": 0.05}), row("samplers", "laplace", {"ece": 0.08})]
     mixed = good + [row("samplers", "hmc-pyro", {"ece": 0.3})]
-    assert samplers(good).verdict == "agrees" and samplers(mixed).verdict == "partly agrees"
+    assert samplers_finding(good).verdict == "agrees" and samplers_finding(mixed).verdict == "partly agrees"
     inferred = [row("noise", "nuts-numpyro", {"zeta2_mean": s * s + 0.1, "ece": 0.05}, label="inf", sigma=s)
                 for s in (0.5, 1.0, 2.0, 3.0)]
     fixed = [row("noise", "nuts-numpyro", {"ece": 0.2}, label="fixed", sigma=s) for s in (0.5, 1.0, 2.0, 3.0)]
-    assert noise(inferred + fixed).verdict == "agrees"
+    assert noise_finding(inferred + fixed).verdict == "agrees"
     assert {f.experiment for f in findings(inferred + fixed + good)} == {"noise", "samplers", "localisation"}
 
 
@@ -49,18 +54,18 @@ def _control_row(method, ac_shift, shape):
 def test_control_pools_replicates_and_needs_six():
     calibrated = [_control_row("nuts", 0.0, f"draw-{i}") for i in range(6)]
     narrow = [_control_row("hmc", -0.1, f"draw-{i}") for i in range(6)]
-    assert wellspecified(calibrated).verdict == "agrees"
-    assert wellspecified(calibrated + narrow).verdict == "partly agrees"
-    assert wellspecified(calibrated[:5]).verdict == "not enough cells"
-    assert "nuts 0.000 (6 replicates; one replicate 0.050, floor 0.070" in wellspecified(calibrated).evidence
+    assert wellspecified_finding(calibrated).verdict == "agrees"
+    assert wellspecified_finding(calibrated + narrow).verdict == "partly agrees"
+    assert wellspecified_finding(calibrated[:5]).verdict == "not enough cells"
+    assert "nuts 0.000 (6 replicates; one replicate 0.050, floor 0.070" in wellspecified_finding(calibrated).evidence
 
 
 def test_localisation_goals_are_all_needed():
     good = row("samplers", "nuts-numpyro", {"ece": 0.04, "spearman_std_err": 0.5, "ause": 0.2, "ause_const": 0.5})
     weak = row("samplers", "laplace", {"ece": 0.03, "spearman_std_err": 0.2, "ause": 0.4, "ause_const": 0.5})
-    assert localisation([good, weak]).verdict == "agrees" and "best: nuts-numpyro" in localisation([good, weak]).evidence
-    assert localisation([weak]).verdict == "partly agrees"
-    assert localisation([row("samplers", "spsr", {"ece": 0.01})]).verdict == "not enough cells"
+    assert localisation_finding([good, weak]).verdict == "agrees" and "best: nuts-numpyro" in localisation_finding([good, weak]).evidence
+    assert localisation_finding([weak]).verdict == "partly agrees"
+    assert localisation_finding([row("samplers", "spsr", {"ece": 0.01})]).verdict == "not enough cells"
 
 
 def test_ood_compares_pathological_with_healthy_rows_of_the_same_method():
@@ -68,6 +73,6 @@ def test_ood_compares_pathological_with_healthy_rows_of_the_same_method():
                for i in range(4)]
     wider = [row("ood", "nuts", {"mean_std_mm": 1.8, "crps_mm": 1.5, "ause": 0.35}, shape=s) for s in ("dcm-0", "hcm-0")]
     flat = [row("ood", "nuts", {"mean_std_mm": 1.1, "crps_mm": 1.5, "ause": 0.35}, shape=s) for s in ("dcm-0", "hcm-0")]
-    assert ood(healthy + wider).verdict == "agrees" and "x1.80" in ood(healthy + wider).evidence
-    assert ood(healthy + flat).verdict == "disagrees"
-    assert ood(wider).verdict == "not enough cells"
+    assert ood_finding(healthy + wider).verdict == "agrees" and "x1.80" in ood_finding(healthy + wider).evidence
+    assert ood_finding(healthy + flat).verdict == "disagrees"
+    assert ood_finding(wider).verdict == "not enough cells"

@@ -13,7 +13,7 @@ from shapeuq.core.types import Context, MethodUnavailable
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
     from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
-    from shapeuq.runners import misfit
+    from shapeuq.experiments import fit_misfit as misfit
 
     root = tmp_path_factory.mktemp("misfit")
     for ext in (".safetensors", ".json"):
@@ -43,7 +43,7 @@ def test_misfit_predictive_widens_the_latent_one(fitted):
     from shapeuq.core.registry import METHODS, SCENARIOS
     from shapeuq.datasets.cohort import get_shape
     from shapeuq.methods.deepsdf.atlas import load_atlas
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
 
     discover()
     atlas = load_atlas(fitted / "tiny.safetensors")

@@ -106,7 +106,7 @@ def test_html_page_in_headless_chromium(smoke_board, browser_page, tmp_path):
 @pytest.mark.parametrize("status", ["failed", "timeout", "skipped"])
 def test_builder_reports_missing_cells(tmp_path, status):
     """A row whose cells all failed/timed out/skipped shows '—' with the reason; nothing is averaged away."""
-    from shapeuq.leaderboard.publish import build_tables
+    from shapeuq.publisher.publish import build_tables
     from shapeuq.runners.result import CellResult
     from shapeuq.runners.suite import Cell
 

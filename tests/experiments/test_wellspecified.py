@@ -50,7 +50,7 @@ def control_rows(tmp_path_factory):
 
 def test_observations_follow_the_model():
     from shapeuq.core.registry import DATASETS, SCENARIOS
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
 
     discover()
     shape = DATASETS.get("atlas-tiny").load("draw-1")

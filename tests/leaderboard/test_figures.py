@@ -8,11 +8,10 @@ import pytest
 from PIL import Image
 
 from shapeuq.core.registry import MetricSpec
-from shapeuq.leaderboard import figures as figs
-from shapeuq.leaderboard.findings import Finding
-from shapeuq.leaderboard.layout import FINDINGS_BEGIN, FINDINGS_END, write_findings_block
-from shapeuq.leaderboard.publish import Table, TableRow, _assign_ranks, _figures
-from shapeuq.leaderboard.stats import bootstrap_mean
+from shapeuq.publisher import figures as figs
+from shapeuq.publisher.bootstrap import bootstrap_mean
+from shapeuq.publisher.findings import FINDINGS_BEGIN, FINDINGS_END, Finding, write_findings_block
+from shapeuq.publisher.publish import Table, TableRow, _assign_ranks, _figures
 
 
 def cell(method, scenario, heart, ac, ece=0.1, **sp):
@@ -65,17 +64,6 @@ def test_reliability_band_is_over_hearts():
     h = figs.reliability(rows)["m"]
     assert h.shape == (2, 20)  # two hearts; heart a's repetitions averaged
     assert np.allclose(h[0], q + 0.05) and np.allclose(h[1], q - 0.2)
-
-
-def test_cost_figure(tmp_path):
-    rows = [{"method": m, "method_label": f"{m}[samples={s}]", "params": {"samples": s}, "runtime_s": s / 50,
-             "metrics": {"ess_per_s": 10.0 * s / 50, "grad_evals": 20 * s}} for m in ("nuts", "hmc")
-            for s in (50, 100, 500)]
-    rows.append({"method": "laplace", "method_label": "laplace", "params": {}, "runtime_s": 1.0,
-                 "metrics": {"ess_per_s": 300.0, "grad_evals": 900}})
-    out = figs.cost_figure(rows, tmp_path / "cost.png")
-    assert out is not None and Image.open(out).size[0] > 600
-    assert figs.cost_figure([{**r, "metrics": {}} for r in rows], tmp_path / "none.png") is None
 
 
 def test_ranks_compare_rows_of_one_condition_only():

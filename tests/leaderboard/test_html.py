@@ -4,7 +4,7 @@ from pathlib import Path
 
 from PIL import Image
 
-from shapeuq.leaderboard.html import Section, render_html
+from shapeuq.publisher.html import Section, render_html
 
 
 def _page(tmp_path: Path) -> Path:
@@ -135,7 +135,8 @@ def test_published_figures_keep_their_aspect_in_headless_chromium(tmp_path, brow
     """The leaderboard's own figures (reliability panels, AC grids, cost) shown at natural aspect."""
     import numpy as np
 
-    from shapeuq.leaderboard import figures as figs
+    from shapeuq.experiments.cost import cost_figure
+    from shapeuq.publisher import figures as figs
 
     rows = []
     for k, method in enumerate(("laplace", "nuts", "hmc", "spsr", "bssd", "oracle")):
@@ -149,7 +150,7 @@ def test_published_figures_keep_their_aspect_in_headless_chromium(tmp_path, brow
                                          "grad_evals": 100 * (k + 1)}})
     made = [figs.calibration_curves(rows, tmp_path / "calibration.png", "baselines")]
     made += figs.per_condition(rows, tmp_path, "ac", lambda rs, p, c: figs.ac_boxplots(rs, p, c))
-    made.append(figs.cost_figure(rows, tmp_path / "cost.png"))
+    made.append(cost_figure(rows, tmp_path / "cost.png"))
     sec = Section(title="baselines", headers=["method"], rows=[["x"]], figures=made)
     page_path = tmp_path / "figs.html"
     page_path.write_text(render_html("board", [sec], []))
@@ -175,7 +176,7 @@ def test_embedded_figures_are_compacted_without_changing_their_size(tmp_path):
     import numpy as np
     from PIL import Image
 
-    from shapeuq.leaderboard.html import compact_png
+    from shapeuq.publisher.html import compact_png
 
     fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
     ax.imshow(np.random.default_rng(0).random((60, 90)), cmap="viridis")

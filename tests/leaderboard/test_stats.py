@@ -1,6 +1,6 @@
 import numpy as np
 
-from shapeuq.leaderboard.stats import bootstrap_mean
+from shapeuq.publisher.bootstrap import bootstrap_mean
 
 
 def test_bootstrap_interval_matches_normal_theory():

@@ -14,6 +14,6 @@ import pytest  # noqa: E402
 @pytest.fixture(scope="session")
 def discovered():
     """Registries filled with the built-ins and the test plugin (once per session)."""
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
 
     return discover(("shapeuq_testplugin",))

@@ -143,7 +143,7 @@ def test_version_bump_and_export_refusals(discovered, tmp_path, monkeypatch, cap
     assert capsys.readouterr().out.splitlines()[1].split() == ["toyrun", "toy", "2", "0", "0", "0"]
     assert main(["export", "--format", "csv", "--out", str(out), "--results", str(results)]) == 0
     assert len(pd.read_csv(out)) == 2
-    from shapeuq.leaderboard.publish import build_tables
+    from shapeuq.publisher.publish import build_tables
     from shapeuq.runners.store import Store
 
     with Store(results, create=False) as store:  # the leaderboard sees the current 2 cells, not 4
@@ -161,7 +161,7 @@ def test_version_bump_and_export_refusals(discovered, tmp_path, monkeypatch, cap
 
 
 COST_PLUGIN = '''
-from shapeuq.runners.experiments import Experiment, register
+from shapeuq.experiments.base import Experiment, register
 
 register(Experiment("toycost", "toy cells scored by the built-in cost metric", metrics=("toy-error", "cost")))
 '''
@@ -376,7 +376,7 @@ def test_progress_lines_every_few_cells():
 
 
 def test_publish_ranks_per_condition_and_rewrites_the_readme_block(discovered, tmp_path, capsys, browser_page):
-    from shapeuq.leaderboard.layout import FINDINGS_BEGIN, FINDINGS_END
+    from shapeuq.publisher.findings import FINDINGS_BEGIN, FINDINGS_END
 
     suite = _two_scenario_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-mean"\nlabel = "toy-mean-b"\n'
                                            'params = { jitter = 3.0 }', 'method = "toy-truth"'])
@@ -419,7 +419,8 @@ def test_publish_ranks_per_condition_and_rewrites_the_readme_block(discovered, t
 def test_leaderboard_surface_maps_refit_one_row_per_method(discovered, tmp_path, monkeypatch):
     from PIL import Image
 
-    from shapeuq.runners import cellview
+    from shapeuq.experiments.base import Presentation
+    from shapeuq.publisher import surface_maps
     from shapeuq.runners.store import Store
 
     suite = toy_suite(tmp_path, ['method = "toy-mean"', 'method = "toy-mean"\nlabel = "toy-mean-b"\n'
@@ -429,16 +430,16 @@ def test_leaderboard_surface_maps_refit_one_row_per_method(discovered, tmp_path,
                  "--results", str(results)]) == 3  # some cells failed
     with Store(results, create=False) as store:
         rows = store.rows()
-    monkeypatch.setattr(cellview, "SURFACE_MAP_CONDITIONS", {"toy": None})
+    monkeypatch.setattr(surface_maps, "presentation", lambda exp: Presentation(surface_maps="") if exp == "toy" else None)
     logged = []
-    made = cellview.leaderboard_surface_maps(rows, tmp_path / "figs", log=logged.append)
+    made = surface_maps.leaderboard_surface_maps(rows, tmp_path / "figs", log=logged.append)
     # one method label per method (the plain one), failed and reference rows left out; the toy set has no
     # pathological split, so one heart (the first ok cell's)
     assert logged == ["surface map: refitting toy/toy-mean on s0..."]
     (path,) = made["toy"]
     w, h = Image.open(path).size
     assert path.name == "toy_surface_maps.png" and w > h  # one row: std and |error| side by side
-    assert cellview.pathological_heart("toy") is None and cellview.pathological_heart("synthetic") == "dcm-0"
+    assert surface_maps.pathological_heart("toy") is None and surface_maps.pathological_heart("synthetic") == "dcm-0"
 
 
 def test_a_cell_that_reads_input_files_is_rebuilt_with_their_digests(tmp_path):

@@ -41,7 +41,7 @@ FAULTS = {
 
 @pytest.fixture(scope="module")
 def faults(discovered):
-    from shapeuq.runners.registry import discover
+    from shapeuq.runners.discovery import discover
 
     return discover((PLUGIN,))
 

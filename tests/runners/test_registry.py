@@ -6,7 +6,7 @@ import textwrap
 import pytest
 
 from shapeuq.core.registry import METHODS
-from shapeuq.runners import registry as discovery
+from shapeuq.runners import discovery
 from shapeuq.cli import main
 
 PLUGIN_METHOD = '''

@@ -11,7 +11,7 @@ import numpy as np
 from shapeuq.core.registry import scenario
 from shapeuq.core.types import Observation
 from shapeuq.metrics.geometry import sample_surface
-from shapeuq.runners.experiments import Experiment, register
+from shapeuq.experiments.base import Experiment, register
 
 
 @scenario("metrics-e2e-surface")

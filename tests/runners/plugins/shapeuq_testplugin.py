@@ -18,7 +18,7 @@ import numpy as np
 from shapeuq.core.registry import MetricSpec, dataset, method, metric, scenario
 from shapeuq.core.types import Method, ObservationError, Observation, Predictive, Reconstruction
 from shapeuq.datasets.shape import Shape
-from shapeuq.runners.experiments import Experiment, Presentation, register
+from shapeuq.experiments.base import Experiment, Presentation, register
 
 OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 OCTA_F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
@@ -83,7 +83,7 @@ def toy_figure(rows, out_dir, experiment, load):
 
 def toy_finding(rows):
     """A plugin's own findings line: is every toy cell's error below 20 mm?"""
-    from shapeuq.leaderboard.findings import Finding
+    from shapeuq.publisher.findings import Finding
 
     errs = [r["metrics"]["toy_abs"] for r in rows if r["experiment"] == "toy" and "toy_abs" in r["metrics"]]
     verdict = "agrees" if errs and max(errs) < 20 else "disagrees"

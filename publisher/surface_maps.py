@@ -1,0 +1,209 @@
+"""Surface uncertainty maps: a refitted cell's mean surfaces coloured by predictive std and by |error|.
+
+`draw_cell` draws one cell of the store (`shapeuq show cell KEY --out`); `leaderboard_surface_maps`
+draws, for each experiment whose `Presentation.surface_maps` asks for it, one row per method on a
+healthy and a pathological heart (`shapeuq publish`). The store keeps no reconstructions, so every
+map comes from a refit (`runners.cellview.rebuild`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core import registry as core
+from shapeuq.core.status import Status
+from shapeuq.core.types import SURFACES
+from shapeuq.publisher.layout import presentation
+from shapeuq.runners.cellview import cell_from_row, rebuild
+
+
+@dataclass
+class SurfaceMap:
+    """A reconstruction's mean surfaces with, per vertex, the predictive std and the |true SDF| (mm)."""
+
+    label: str
+    heart: str
+    vertices: list[np.ndarray]
+    faces: list[np.ndarray]
+    std: list[np.ndarray]
+    error: list[np.ndarray]
+    surfaces: list[str]
+    points: np.ndarray | None = None
+
+
+def surface_map(shape: Any, observation: Any, reconstruction: Any, label: str, resolution: int = 40) -> SurfaceMap:
+    """Mesh every covered surface at `resolution`, and evaluate std and |error| at its nodes."""
+    verts, faces, std, err, names = [], [], [], [], []
+    for s in reconstruction.covers:
+        try:
+            v, f = reconstruction.mesh(s, resolution)
+        except Exception as exc:  # noqa: BLE001 - e.g. an empty level set: draw the other surfaces
+            names.append(f"{SURFACES[s]} (no mesh: {str(exc)[:60]})")
+            continue
+        if len(v) == 0:
+            continue
+        v = np.asarray(v, float)
+        verts.append(v)
+        faces.append(np.asarray(f, int))
+        std.append(np.asarray(reconstruction.predictive(v, s).std, float))
+        err.append(np.abs(np.asarray(shape.sdf(v, s), float)))
+        names.append(SURFACES[s])
+    return SurfaceMap(label, shape.id, verts, faces, std, err, names, np.asarray(observation.points, float))
+
+
+def draw_cell(row: dict[str, Any], out: Path, shape_id: str | None = None, resolution: int = 40) -> Path:
+    """Refit the cell and draw its observed points and mean surfaces coloured by std and by |error|."""
+    if row["status"] != Status.OK:
+        reason = ([ln for ln in (row["error"] or "").splitlines() if ln.strip()] or ["no reason stored"])[-1].strip()
+        raise ValueError(f"cell {row['key'][:12]} is {row['status']} ({reason}); it has no reconstruction to "
+                         "draw; the report above (shapeuq show cell KEY without --out) says why")
+    shape, obs, rec, info = rebuild(cell_from_row(row), shape_id)
+    implicit = " (std: implicit units)" if row["params"].get("units") == "implicit" else ""
+    view = surface_map(shape, obs, rec, row["method_label"] + implicit, resolution)
+    title = (f"{row['experiment']}: {row['method_label']} on {shape.id}, {row['scenario_label']}, "
+             f"rep {row['repetition']} (refit in {info['fit_s']:.1f} s)")
+    return surface_maps([[view]], out, title, with_points=True)
+
+
+def _faces_values(v: np.ndarray, f: np.ndarray, val: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (F, 3, 3) and their values (the mean of their vertices' values)."""
+    return v[f], val[f].mean(axis=1)
+
+
+def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_points: bool = False) -> Path:
+    """One row of views per entry of `grid` (e.g. a method on two hearts); each view is drawn as
+    [observed points,] mean surfaces coloured by predictive std, and by |error| (the true SDF at
+    the mean mesh's nodes). All std panels share one colour scale, all |error| panels another
+    (their 95th percentile), so colours compare across methods and hearts."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    kinds = (["points"] if with_points else []) + ["std", "error"]
+    views = [v for row in grid for v in row]
+    scale = {}
+    for k in ("std", "error"):
+        vals = np.concatenate([a for v in views for a in getattr(v, k)] or [np.zeros(1)])
+        scale[k] = max(float(np.percentile(vals, 95)), 1e-6)
+    ncols = len(kinds) * max(len(row) for row in grid)
+    fig = plt.figure(figsize=(3.3 * ncols + 0.4, 3.2 * len(grid) + 1.0))
+    mappables = {}
+    for i, row in enumerate(grid):
+        for jv, view in enumerate(row):
+            allv = np.concatenate(view.vertices) if view.vertices else (
+                view.points if view.points is not None and len(view.points) else np.zeros((1, 3)))
+            lo, hi = allv.min(axis=0), allv.max(axis=0)
+            for jk, kind in enumerate(kinds):
+                ax = fig.add_subplot(len(grid), ncols, i * ncols + jv * len(kinds) + jk + 1, projection="3d")
+                if kind == "points":
+                    for v, f in zip(view.vertices, view.faces):
+                        ax.add_collection3d(Poly3DCollection(v[f], facecolors=(0.8, 0.8, 0.8, 0.12), edgecolors="none"))
+                    if view.points is not None and len(view.points):
+                        ax.scatter(*view.points.T, s=5, c="k")
+                    ax.set_title(f"{view.label}, {view.heart}\n{0 if view.points is None else len(view.points)} "
+                                 "observed points", fontsize=8)
+                else:
+                    cmap = plt.get_cmap("viridis" if kind == "std" else "magma")
+                    norm = matplotlib.colors.Normalize(0, scale[kind])
+                    for v, f, val in zip(view.vertices, view.faces, getattr(view, kind)):
+                        tris, fv = _faces_values(v, f, val)
+                        ax.add_collection3d(Poly3DCollection(tris, facecolors=cmap(norm(fv)), edgecolors="none"))
+                    mappables[kind] = (jk, matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap))
+                    vals = getattr(view, kind)
+                    mean = float(np.concatenate(vals).mean()) if vals else float("nan")
+                    what = "predictive std" if kind == "std" else "|error|"
+                    ax.set_title(f"{view.label}, {view.heart}\n{what} (mean {mean:.2f} mm)"
+                                 + ("" if view.vertices else "\nno surface: " + "; ".join(view.surfaces))[:90],
+                                 fontsize=8)
+                ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
+                ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)))
+                ax.view_init(elev=15, azim=-60)
+                ax.set_axis_off()
+    h = fig.get_figheight()
+    for kind, (jk, m) in mappables.items():
+        x0, w = ((jk + 0.15) / ncols, 0.7 / ncols) if ncols == len(kinds) else (
+            (0.1, 0.35) if kind == "std" else (0.55, 0.35))
+        cax = fig.add_axes([x0, 0.45 / h, w, 0.06 / h])
+        fig.colorbar(m, cax=cax, orientation="horizontal",
+                     label=("predictive std" if kind == "std" else "|true SDF| at the mean mesh") + " [mm]")
+    fig.suptitle(title, fontsize=9, y=0.995)
+    fig.subplots_adjust(left=0.01, right=0.99, top=1 - 0.6 / h, bottom=0.75 / h, wspace=0.02, hspace=0.15)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def _kind(shape_id: str) -> str:
+    """'healthy', 'dcm', ... for a cohort heart; the id's split otherwise."""
+    try:
+        from shapeuq.datasets.cohort import kind_of
+
+        return kind_of(shape_id)
+    except (ImportError, ValueError, KeyError):
+        return "heart"
+
+
+def pathological_heart(dataset_name: str) -> str | None:
+    """The first heart of the dataset's pathological split (`test-ood`), or None without one."""
+    ds = core.DATASETS.get(dataset_name)
+    if "test-ood" not in getattr(ds, "split_names", ()):
+        return None
+    ids = ds.ids("test-ood")
+    return ids[0] if ids else None
+
+
+def leaderboard_surface_maps(rows: list[dict[str, Any]], fig_dir: Path, *, max_methods: int = 5,
+                             resolution: int = 40, log: Any = None) -> dict[str, list[Path]]:
+    """Surface uncertainty maps for the leaderboard: per experiment of the rows whose presentation
+    names a condition in `surface_maps`, one row per method (its first ok cell of the condition, one
+    label per method, reference rows left out), refitted on that cell's healthy heart and, with the
+    same definition, on the dataset's first pathological heart. Returns experiment -> [PNG]."""
+    out: dict[str, list[Path]] = {}
+    for exp in dict.fromkeys(r["experiment"] for r in rows):
+        show = presentation(exp)
+        cond = show.surface_maps if show is not None else None
+        if cond is None:
+            continue
+        ok = [r for r in rows if r["experiment"] == exp and r["status"] == Status.OK and not r["reference"]
+              and r["repetition"] == 0 and cond in r["scenario_label"]]
+        if not ok:
+            continue
+        scenario = ok[0]["scenario_label"]
+        heart = ok[0]["shape"]
+        picked: dict[str, dict] = {}
+        for r in ok:  # the plain label of each method when there is one (e.g. laplace, not laplace (noise model))
+            if r["scenario_label"] == scenario and r["shape"] == heart:
+                if r["method"] not in picked or r["method_label"] == r["method"]:
+                    picked[r["method"]] = r
+        picked_rows = list(picked.values())[:max_methods]
+        patho = pathological_heart(ok[0]["dataset"])
+        grid = []
+        for r in picked_rows:
+            row_views = []
+            for shape_id in [heart] + ([patho] if patho else []):
+                if log:
+                    log(f"surface map: refitting {exp}/{r['method_label']} on {shape_id}...")
+                try:
+                    shape, obs, rec, _ = rebuild(cell_from_row(r), shape_id)
+                    label = r["method_label"] + (" (std: implicit units)" if r["params"].get("units") == "implicit"
+                                                 else "")
+                    view = surface_map(shape, obs, rec, label, resolution)
+                except Exception as exc:  # noqa: BLE001 - one method that cannot be refitted leaves a blank view
+                    view = SurfaceMap(r["method_label"], shape_id, [], [], [], [], [f"refit failed: {exc}"[:80]])
+                view.heart = f"{shape_id} ({_kind(shape_id)})"
+                row_views.append(view)
+            grid.append(row_views)
+        path = fig_dir / f"{exp}_surface_maps.png"
+        title = (f"{exp}, {scenario}: mean surfaces coloured by predictive std and by |error| "
+                 f"(refit of each method's cell on {heart}" + (f" and, same definition, on {patho}" if patho else "")
+                 + ")")
+        out[exp] = [surface_maps(grid, path, title)]
+    return out
