@@ -8,7 +8,8 @@ to the base, the RV lies towards -x, z = x cross y, and y = 0 is the LV equator.
   (they bound the septum, which faces the RV);
 - origin: the point of the axis that divides apex-to-mitral in the cohort's mean proportion,
   (lv_half_length + lv_wall_apex) : base_height (the generator's means), so that a heart of the
-  mean shape has its equator at y = 0.
+  mean shape has its equator at y = 0; optionally moved across the axis onto the LV cavity's
+  centre (`cavity_centres`).
 
 The map is rigid (no scaling: sizes stay the person's). It is built only from the landmarks, so
 moving the heart by a rigid motion M moves its landmarks and the alignment of the moved heart is
@@ -67,8 +68,12 @@ def equator_fraction() -> float:
     return below / (below + mean["base_height"])
 
 
-def to_atlas_frame(landmarks: Landmarks) -> RigidTransform:
-    """The rigid map of a heart's coordinates into the atlas frame, from its landmarks."""
+def to_atlas_frame(landmarks: Landmarks, cavity_centres: np.ndarray | None = None) -> RigidTransform:
+    """The rigid map of a heart's coordinates into the atlas frame, from its landmarks.
+
+    `cavity_centres` (C, 3), e.g. the centroids of the short-axis LV-endocardial contours, moves the
+    frame across the long axis (not along it, and without turning it) so that their mean lies on
+    the axis, as the cohort's LV cavity does: the mitral valve sits off the cavity's centre line."""
     apex = np.asarray(landmarks.apex, dtype=np.float64).reshape(3)
     mitral = np.asarray(landmarks.mitral, dtype=np.float64).reshape(-1, 3).mean(axis=0)
     inserts = np.asarray(landmarks.rv_insert, dtype=np.float64).reshape(-1, 3).mean(axis=0)
@@ -86,6 +91,9 @@ def to_atlas_frame(landmarks: Landmarks) -> RigidTransform:
     z = np.cross(x, y)
     rotation = np.stack([x, y, z])
     origin = apex + equator_fraction() * length * y
+    if cavity_centres is not None and len(cavity_centres):
+        offset = np.asarray(cavity_centres, dtype=np.float64).reshape(-1, 3).mean(axis=0) - origin
+        origin = origin + offset - (offset @ y) * y
     return RigidTransform(rotation, -rotation @ origin)
 
 

@@ -17,9 +17,11 @@ not a ground truth: they are fits to the same contours.
 
 Contour types map to surfaces by `bivme.SURFACE_OF_CONTOUR` (RV free wall + septum = RV
 endocardium); a surface without contours is unobserved. Each frame is moved into the atlas frame
-by `alignment.to_atlas_frame` from its landmarks; `alignment_residual_mm` is the RMS distance of
-the short-axis slices' LV-endocardial contour centroids from the aligned long axis (breath-hold
-offsets and an axis that misses the cavity both show in it).
+by `alignment.to_atlas_frame` from its landmarks (apex, mitral valve, RV inserts), then across
+the long axis onto the mean centroid of its short-axis LV-endocardial contours (the apex-to-mitral
+line runs 5-10 mm off the cavity's centre line, the cohort's LV cavity is centred on the axis);
+`alignment_residual_mm` is the RMS distance of those centroids from the aligned axis (breath-hold
+offsets and a tilt between the axis and the cavity show in it).
 """
 
 from __future__ import annotations
@@ -187,13 +189,17 @@ class RealFrame:
                                 shape_id=self.id, scenario="real_contours", slice_id=slice_id, slice_view=views)
 
 
-def _axis_residual(points: np.ndarray, surface: np.ndarray, slice_id: np.ndarray, views: dict[int, str]) -> float:
-    centres = [points[(slice_id == s) & (surface == 0)].mean(axis=0) for s, v in views.items()
+def sax_cavity_centres(points: np.ndarray, surface: np.ndarray, slice_id: np.ndarray,
+                       views: dict[int, str]) -> np.ndarray:
+    """(C, 3) centroids of the LV-endocardial contour of each short-axis slice that has one."""
+    centres = [points[(slice_id == s) & (surface == 0)].mean(axis=0) for s, v in sorted(views.items())
                if v == "sax" and ((slice_id == s) & (surface == 0)).any()]
-    if not centres:
-        return float("nan")
-    c = np.array(centres)
-    return float(np.sqrt(np.mean(c[:, 0] ** 2 + c[:, 2] ** 2)))
+    return np.array(centres).reshape(-1, 3)
+
+
+def _axis_residual(points: np.ndarray, surface: np.ndarray, slice_id: np.ndarray, views: dict[int, str]) -> float:
+    c = sax_cavity_centres(points, surface, slice_id, views)
+    return float(np.sqrt(np.mean(c[:, 0] ** 2 + c[:, 2] ** 2))) if len(c) else float("nan")
 
 
 @lru_cache(maxsize=None)
@@ -207,12 +213,12 @@ def load_frame(shape_id: str) -> RealFrame:
     frame = frames[phase]
     who = person(name)
     contours = bivme.read_contours(who.contours[frame]).frame(frame)
-    transform = to_atlas_frame(landmarks(contours))
+    pts, surface, slice_id, views = contour_points(contours)
+    transform = to_atlas_frame(landmarks(contours), sax_cavity_centres(pts, surface, slice_id, views))
     surfaces = reference_surfaces(model(), bivme.read_control_points(who.fits[frame]))
     verts = [transform.apply(v) for v, _ in surfaces]
     faces = [f for _, f in surfaces]
     vols = {ph: cavity_volumes(name, fr) for ph, fr in frames.items()}
-    pts, surface, slice_id, views = contour_points(contours)
     residual = _axis_residual(transform.apply(pts), surface, slice_id, views)
     params = {
         "person": name, "phase": phase, "frame": frame, "source": str(who.contours[frame].relative_to(DATA_DIR)),

@@ -149,13 +149,20 @@ def _random_motion(seed):
 def test_alignment_recovers_a_known_rigid_motion_of_a_synthetic_heart(heart):
     """The landmarks are picked on the heart as generated and move with it (they are anatomical points)."""
     landmarks = alignment.synthetic_landmarks(heart)
+    centres = np.array([[3.0, -20.0, 1.0], [2.0, 0.0, -1.0]])
     base = alignment.to_atlas_frame(landmarks)
+    centred = alignment.to_atlas_frame(landmarks, centres)
     for seed in range(3):
         motion = _random_motion(seed)
-        found = alignment.to_atlas_frame(landmarks.moved(motion))
-        recovered = found.inverse().compose(base)  # the motion the alignment infers: original -> moved
-        np.testing.assert_allclose(recovered.rotation, motion.rotation, atol=1e-8)
-        np.testing.assert_allclose(recovered.translation, motion.translation, atol=1e-6)
+        for frame, found in ((base, alignment.to_atlas_frame(landmarks.moved(motion))),
+                             (centred, alignment.to_atlas_frame(landmarks.moved(motion), motion.apply(centres)))):
+            recovered = found.inverse().compose(frame)  # the motion the alignment infers: original -> moved
+            np.testing.assert_allclose(recovered.rotation, motion.rotation, atol=1e-8)
+            np.testing.assert_allclose(recovered.translation, motion.translation, atol=1e-6)
+    # the cavity centres move the frame across the axis only, onto their mean
+    np.testing.assert_allclose(centred.rotation, base.rotation)
+    shift = centred.translation - base.translation
+    assert abs(shift[1]) < 1e-9 and np.allclose(centred.apply(centres).mean(axis=0)[[0, 2]], 0.0)
     # a generated heart is already in the atlas frame: its long axis stays y, its origin near 0
     assert np.degrees(np.arccos(base.rotation[1] @ [0.0, 1.0, 0.0])) < 3.0
     assert np.linalg.norm(base.translation) < 4.0
@@ -173,13 +180,17 @@ def test_alignment_needs_a_long_axis_and_an_rv():
 def test_real_frames_in_the_atlas_frame():
     frame = real.load_frame("patient1-ed")
     lm = real.landmarks(frame.contours).moved(frame.to_atlas)
-    length = np.linalg.norm(lm.mitral.mean(axis=0) - lm.apex)
-    np.testing.assert_allclose(lm.apex, [0.0, -alignment.equator_fraction() * length, 0.0], atol=1e-9)
-    np.testing.assert_allclose(lm.mitral.mean(axis=0)[[0, 2]], 0.0, atol=1e-9)
+    mitral = lm.mitral.mean(axis=0)
+    length = np.linalg.norm(mitral - lm.apex)
+    np.testing.assert_allclose(mitral - lm.apex, [0.0, length, 0.0], atol=1e-9)  # the long axis is +y
+    assert lm.apex[1] == pytest.approx(-alignment.equator_fraction() * length)
     assert lm.rv_insert.mean(axis=0)[0] < 0  # the RV towards -x
     obs = frame.observation()
+    centres = real.sax_cavity_centres(obs.points, obs.surface, obs.slice_id, obs.slice_view)
+    np.testing.assert_allclose(centres.mean(axis=0)[[0, 2]], 0.0, atol=1e-9)  # the LV cavity on the axis
     assert obs.points[obs.surface == 2].mean(axis=0)[0] < obs.points[obs.surface == 0].mean(axis=0)[0] - 20
-    assert 0 < frame.shape.params["alignment_residual_mm"] < 20
+    residual = frame.shape.params["alignment_residual_mm"]
+    assert residual == pytest.approx(np.sqrt(np.mean(centres[:, 0] ** 2 + centres[:, 2] ** 2))) and 0 < residual < 5
     # the contours and the reference moved together: contour points lie near the fitted surfaces
     for s in obs.surfaces_present:
         assert np.abs(frame.shape.sdf(obs.points[obs.on(s)], s)).mean() < 2.5
