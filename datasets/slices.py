@@ -21,10 +21,13 @@ frame (LV axis +y, RV towards -x):
 
 Points keep their slice id (`SliceObservation.slice_id`), so that a held-out-slice split is one
 `select` away (`hold_out="alternate"` returns every other SAX slice and two LAX views, with the
-rest in `held_out`); `true_points` are the positions before shift and noise.
+rest in `held_out`); `true_points` are the positions before shift and noise. `contours="recorded"`
+observes a real frame (dataset `real`) by its own contours instead, through the same scenario.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -35,6 +38,7 @@ from shapeuq.datasets.scenarios import angular_error_deg, estimate_normals, pert
 from shapeuq.datasets.shape import Shape
 from shapeuq.datasets.slice_observation import HOLD_OUT, SliceObservation
 
+CONTOUR_SOURCES = ("simulated", "recorded")
 CAP_MARGIN_MM = 2.0  # points this close below the basal plane (or above it) belong to the valve openings
 SEPTUM_TOL_MM = 0.5  # an epicardial point this close to its septal twin surface lies on the septum
 # the septum is contoured once, as RV endocardium: the LV- and RV-epicardial points lying on it
@@ -142,6 +146,29 @@ def _cap_mask(shape: Shape, points: np.ndarray) -> np.ndarray:
     return (points - q) @ n > -CAP_MARGIN_MM
 
 
+def _recorded(shape: Shape, rng: np.random.Generator, surfaces: list[int], max_points: int | None, normals: str,
+              hold_out: str) -> SliceObservation:
+    """A real frame's recorded contours on `surfaces`, at most `max_points` of them (a random subset)."""
+    from shapeuq.datasets import real
+
+    obs = real.contour_observation(shape, surfaces=surfaces)
+    if max_points is not None and len(obs) > max_points:
+        keep = np.sort(rng.choice(len(obs), size=int(max_points), replace=False))
+        obs = replace(obs, points=obs.points[keep], surface=obs.surface[keep], sdf=obs.sdf[keep],
+                      slice_id=obs.slice_id[keep], slice_view={k: v for k, v in obs.slice_view.items()
+                                                               if k in set(obs.slice_id[keep].tolist())})
+    if normals == "oracle":
+        raise ValueError("recorded contours have no true normals; use normals='estimated' or 'none'")
+    given = None
+    if normals == "estimated":
+        given = np.zeros_like(obs.points)
+        for s in np.unique(obs.surface):
+            on = obs.surface == s
+            given[on] = estimate_normals(obs.points[on])
+    params = dict(contours="recorded", surfaces=surfaces, max_points=max_points, normals=normals, hold_out=hold_out)
+    return replace(obs, scenario="cmr_slices", params=params, normals=given, normals_source=normals).split(hold_out)
+
+
 def _true_normals(shape: Shape, points: np.ndarray, s: int) -> np.ndarray:
     from shapeuq.datasets.geometry import face_normals
 
@@ -158,17 +185,24 @@ def _true_normals(shape: Shape, points: np.ndarray, s: int) -> np.ndarray:
              sigma=Rule(minimum=0.0, doc="SD of each point's in-plane contour noise"),
              surfaces=Rule(choices=(*range(len(SURFACES)), *SURFACES)), max_points=Rule(minimum=1),
              normals=Rule(choices=NORMALS_SOURCES), normal_noise_deg=Rule(minimum=0.0),
-             hold_out=Rule(choices=HOLD_OUT, doc="slices kept out of the observation for a held-out score"))
+             hold_out=Rule(choices=HOLD_OUT, doc="slices kept out of the observation for a held-out score"),
+             contours=Rule(choices=CONTOUR_SOURCES, doc="simulated planes, or a real frame's recorded contours"))
 def cmr_slices(shape: Shape, rng: np.random.Generator, slice_thickness_mm: float = 8.0, slice_gap_mm: float = 2.0,
                long_axis_deg: list = [0.0, 60.0, 120.0], point_spacing_mm: float = 2.0,  # noqa: B006
                shift_sd_mm: float = 1.75, sigma: float = 1.4, surfaces: list = [0, 1, 2, 3],  # noqa: B006
                max_points: int | None = None, normals: str = "none",
-               normal_noise_deg: float = 0.0, hold_out: str = "none") -> SliceObservation:
+               normal_noise_deg: float = 0.0, hold_out: str = "none", contours: str = "simulated") -> SliceObservation:
     """Contour points on short- and long-axis image planes, each slice shifted in its plane, each point
-    noisy in-plane: a cine-MRI study of the heart (see the module docstring)."""
+    noisy in-plane: a cine-MRI study of the heart (see the module docstring). With
+    contours="recorded", a real frame's own contours instead (dataset `real`; the plane, shift and
+    noise parameters do not apply, `surfaces`, `max_points`, `normals` and `hold_out` do)."""
     idx = sorted({surface_index(s) for s in surfaces})
     if not idx:
         raise ValueError(f"surfaces must name at least one of {', '.join(SURFACES)}")
+    if contours not in CONTOUR_SOURCES:
+        raise ValueError(f"contours must be one of {', '.join(CONTOUR_SOURCES)}, got {contours!r}")
+    if contours == "recorded":
+        return _recorded(shape, rng, idx, max_points, normals, hold_out)
     bad = [a for a in long_axis_deg if not 0.0 <= float(a) < 180.0]
     if bad:
         raise ValueError(f"long_axis_deg must list angles in [0, 180) (a plane through the axis repeats every "
@@ -213,7 +247,7 @@ def cmr_slices(shape: Shape, rng: np.random.Generator, slice_thickness_mm: float
     params = dict(slice_thickness_mm=float(slice_thickness_mm), slice_gap_mm=float(slice_gap_mm),
                   long_axis_deg=[float(a) for a in long_axis_deg], point_spacing_mm=float(point_spacing_mm),
                   shift_sd_mm=float(shift_sd_mm), sigma=float(sigma), surfaces=idx, max_points=max_points,
-                  normals=normals, normal_noise_deg=float(normal_noise_deg), hold_out=hold_out)
+                  normals=normals, normal_noise_deg=float(normal_noise_deg), hold_out=hold_out, contours=contours)
     return SliceObservation(points=observed, surface=labels, sdf=np.zeros(len(observed)), shape_id=shape.id,
                             scenario="cmr_slices", params=params, normals=given, normals_source=normals,
                             normal_error_deg=err, true_points=true, slice_id=slice_id,

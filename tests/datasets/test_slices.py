@@ -150,3 +150,18 @@ def test_alternate_hold_out_keeps_every_other_sax_slice_and_two_lax_views(heart,
     both = np.concatenate([split.points, split.held_out.points])
     assert len(both) == len(clean) and len(np.unique(both, axis=0)) == len(clean)
     assert split.params["hold_out"] == "alternate"
+
+
+def test_recorded_contours_of_a_real_frame(heart):
+    from shapeuq.datasets import real
+
+    shape = real.load_frame("patient2-es").shape
+    obs = slices.cmr_slices(shape, np.random.default_rng(0), contours="recorded", max_points=500, hold_out="alternate")
+    full = real.contour_observation(shape)
+    assert len(obs) + len(obs.held_out) == 500 and obs.params["contours"] == "recorded"
+    both = np.concatenate([obs.points, obs.held_out.points])
+    assert len(np.unique(np.concatenate([both, full.points]), axis=0)) == len(np.unique(full.points, axis=0))
+    simulated = slices.cmr_slices(shape, np.random.default_rng(0), max_points=200)  # the reference, sliced
+    assert len(simulated) == 200
+    with pytest.raises(ValueError, match="use dataset 'real'"):
+        slices.cmr_slices(heart, np.random.default_rng(0), contours="recorded")
