@@ -20,8 +20,6 @@ import shutil
 import sqlite3
 import subprocess
 import sys
-import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +28,6 @@ from harness_helpers import runner, toy_suite, wait_rows
 
 from shapeuq.cli import main
 from shapeuq.core import registry as core
-from shapeuq.core.status import Status
 from shapeuq.runners.execute import EXIT_CELLS_NOT_OK, run_plan
 from shapeuq.runners.result import CellResult
 from shapeuq.runners.store import Store, StoreDamaged, StoreError, StoreFull
