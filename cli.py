@@ -83,7 +83,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         store.plan(suite.name, suite.cells, metric_columns(suite.cells), complete=True)
         try:
             counts = run_plan(cells, store, suite=suite.name, executor=args.executor, jobs=args.jobs,
-                              scheduler=args.scheduler, fresh=args.fresh, quiet=args.quiet)
+                              scheduler=args.scheduler, fresh=args.fresh, quiet=args.quiet, planned=True)
         except KeyboardInterrupt:
             _log(f"interrupted: finished cells are in {store.path}; run the same command again to resume")
             return 130

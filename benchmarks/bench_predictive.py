@@ -63,7 +63,7 @@ def score_cells(suite_name: str, wanted: list[str]) -> None:
     """Fit each named cell once; score it the old way and the new way; print times and differences."""
     from shapeuq.core import registry as core
     from shapeuq.core.types import Context, Reconstruction
-    from shapeuq.runners.cell import _load_atlas, _time_truth
+    from shapeuq.runners.cell import _time_truth, load_resource
     from shapeuq.runners.discovery import discover
     from shapeuq.runners.suite import load_suite
 
@@ -82,7 +82,7 @@ def score_cells(suite_name: str, wanted: list[str]) -> None:
         shape = _time_truth(core.DATASETS.get(cell.dataset).load(cell.shape))
         obs = core.SCENARIOS.get(cell.scenario)(shape, cell.observation_rng(), **cell.scenario_params)
         cls = core.METHODS.get(cell.method)
-        atlas = _load_atlas(cell.atlas) if "atlas" in cls.needs else None
+        atlas = load_resource("atlas", cell.atlas) if "atlas" in cls.needs else None
         ctx = Context(seed=cell.method_seed(), threads=1, atlas=atlas, truth=shape if "truth" in cls.needs else None)
         t0 = time.perf_counter()
         rec = cls(cls.make_params(cell.params)).run(obs, ctx)

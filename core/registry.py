@@ -1,4 +1,4 @@
-"""Named registries for methods, datasets, scenarios, metrics and experiments.
+"""Named registries for methods, datasets, scenarios, metrics, experiments and resources.
 
 Each layer registers its pieces with a decorator (`@method("nuts-pyro")`, `@scenario(...)`,
 ...). A duplicate name is an error that names both places. Discovery (importing the built-in
@@ -133,11 +133,15 @@ SCENARIOS = Registry("scenario")
 METRICS = Registry("metric")  # name -> MetricSpec (one per column)
 METRIC_FUNCTIONS = Registry("metric function")  # name -> fn(shape, observation, reconstruction, **opts)
 EXPERIMENTS = Registry("experiment")
+# name -> what a method's `needs` may name and the harness loads for it (e.g. "atlas"): a class with
+# classmethods path(spec), digest(spec) and load(spec); see `core.types.Method.needs`
+RESOURCES = Registry("resource")
 
 method = METHODS
 dataset = DATASETS
 scenario = SCENARIOS
 experiment = EXPERIMENTS
+resource = RESOURCES
 
 
 def metric(name: str, columns: list[MetricSpec]) -> Callable[[Callable], Callable]:

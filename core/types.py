@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import abc
 import hashlib
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, ClassVar
@@ -316,19 +317,34 @@ class Context:
     """What a method may use besides the observation.
 
     `truth` (the ground-truth Shape) is handed only to methods whose `needs` contains "truth"
-    (the reference rows); `atlas` only to methods that need one.
+    (the reference rows); `atlas` (the registered resource of that name) only to methods that need one.
     """
 
     seed: int = 0
     threads: int = 1
-    time_budget_s: float | None = None
     atlas: Any = None
     truth: Any = None
-    progress: bool = False
 
     def rng(self, *salt: int) -> np.random.Generator:
         """A numpy Generator derived from the cell seed (and optional salt words)."""
         return np.random.default_rng(np.random.SeedSequence([self.seed, *salt]))
+
+
+_CHECKED: dict[int, weakref.ref] = {}  # id -> Params built by Method.make_params (checked there)
+
+
+def _mark_checked(params: Any) -> None:
+    """Remember that `params` passed its checks in `make_params` (by identity, while it lives)."""
+    key = id(params)
+    try:
+        _CHECKED[key] = weakref.ref(params, lambda _ref, key=key: _CHECKED.pop(key, None))
+    except TypeError:  # a type without weak references is simply checked again by Method()
+        pass
+
+
+def _already_checked(params: Any) -> bool:
+    ref = _CHECKED.get(id(params))
+    return ref is not None and ref() is params
 
 
 class Method(abc.ABC):
@@ -337,7 +353,9 @@ class Method(abc.ABC):
     Class attributes:
       Params     frozen dataclass of parameters (defaults = the suite defaults); declare choices and
                  ranges with `core.params.param`, cross-field rules in `Params.validate()`
-      needs      subset of {"atlas", "normals", "truth"}
+      needs      what it needs: "normals", "truth" (reference rows) or a registered resource
+                 (`core.registry.RESOURCES`, e.g. "atlas"), which the harness loads into the Context
+                 (once per worker) and the suite checks when it loads
       requires   importable module names; missing ones make the method "unavailable"
       version    code version; bump it when results change, so that cached cells recompute
       reference  True for reference rows (oracle, overconfident) that know the truth
@@ -361,21 +379,32 @@ class Method(abc.ABC):
     def __init__(self, params: Any = None):
         if self.Params is None:
             raise TypeError(f"{type(self).__name__} must define a frozen dataclass `Params`")
-        self.params = self.checked_params(params if params is not None else self.Params())
+        params = params if params is not None else self.Params()
+        self.params = params if _already_checked(params) else self.checked_params(params)
 
     @classmethod
     def make_params(cls, values: dict[str, Any] | None = None, *, where: str = "") -> Any:
         """Build Params from a dict (e.g. a suite's), refusing unknown keys, wrong types and values
-        outside the declared choices and ranges with a message naming parameter, value and what is allowed."""
+        outside the declared choices and ranges with a message naming parameter, value and what is allowed.
+
+        One pass: `coerce` checks types and declared rules, then `Params.validate()` the rules across
+        fields; the method built from the result does not check them again."""
         values = coerce(dataclass_specs(cls.Params), dict(values or {}), owner=cls.name, kind="method",
                         where=where)
-        return cls.checked_params(cls.Params(**values), where=where)
+        params = cls._validated(cls.Params(**values), where)
+        _mark_checked(params)
+        return params
 
     @classmethod
     def checked_params(cls, params: Any, where: str = "") -> Any:
         """`params` after checking the declared rules of every field and `Params.validate()`."""
         check_values(dataclass_specs(type(params)), {f.name: getattr(params, f.name) for f in fields(params)},
                      owner=cls.name, where=where)
+        return cls._validated(params, where)
+
+    @classmethod
+    def _validated(cls, params: Any, where: str) -> Any:
+        """`params` after `Params.validate()` (the rules across fields)."""
         validate = getattr(params, "validate", None)
         if callable(validate):
             try:

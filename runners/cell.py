@@ -32,7 +32,7 @@ from shapeuq.runners.suite import Cell
 PACKAGES = {"shapeuq": "shapeuq", "numpy": "numpy", "scipy": "scipy", "torch": "torch",
             "pyro": "pyro-ppl", "jax": "jax", "numpyro": "numpyro", "arviz": "arviz",
             "open3d": "open3d", "trimesh": "trimesh", "skimage": "scikit-image"}
-_ATLASES: dict[str, Any] = {}
+_RESOURCES: dict[tuple[str, str], Any] = {}  # (resource, spec) -> loaded object, kept by the worker across cells
 
 
 def package_versions() -> dict[str, str]:
@@ -91,12 +91,11 @@ def _nonfinite(val: float) -> str:
     return "NaN" if math.isnan(val) else str(val)
 
 
-def _load_atlas(name: str) -> Any:
-    if name not in _ATLASES:
-        from shapeuq.methods.deepsdf.atlas import load_atlas
-
-        _ATLASES[name] = load_atlas(name)
-    return _ATLASES[name]
+def load_resource(name: str, spec: str) -> Any:
+    """A registered resource (`core.registry.RESOURCES`, e.g. the atlas), loaded once per worker and spec."""
+    if (name, spec) not in _RESOURCES:
+        _RESOURCES[name, spec] = core.RESOURCES.get(name).load(spec)
+    return _RESOURCES[name, spec]
 
 
 def prepare(cell: Cell) -> None:
@@ -143,18 +142,17 @@ def observe(cell: Cell) -> tuple[Any, Observation]:
 
 
 def build(cell: Cell, shape: Any) -> tuple[Method, Context]:
-    """The cell's method with its parameters, and its context (seed, budget, and the atlas or the
-    truth when the method needs them). A missing atlas raises `Refused`."""
+    """The cell's method with its parameters (coerced and checked once), and its context: the seed,
+    the resources its `needs` name (the cell's field of that name is the spec, e.g. `cell.atlas`;
+    loaded once per worker) and the truth when it needs it. A resource that cannot be loaded
+    (MethodUnavailable, e.g. an atlas not trained yet) raises `Refused`."""
     cls = core.METHODS.get(cell.method)
     method = cls(cls.make_params(cell.params))
     try:
-        context = Context(
-            seed=cell.method_seed(), threads=1, time_budget_s=cell.timeout_s,
-            atlas=_load_atlas(cell.atlas) if "atlas" in cls.needs else None,
-            truth=shape if "truth" in cls.needs else None,
-        )
+        resources = {n: load_resource(n, getattr(cell, n)) for n in sorted(cls.needs) if n in core.RESOURCES}
     except (ObservationError, MethodUnavailable) as exc:
         raise Refused(f"{type(exc).__name__}: {exc}") from None
+    context = Context(seed=cell.method_seed(), threads=1, truth=shape if "truth" in cls.needs else None, **resources)
     return method, context
 
 

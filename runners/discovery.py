@@ -40,6 +40,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.methods.baselines.bssd",
     "shapeuq.methods.baselines.geospsr",
     "shapeuq.methods.deepsdf.draws",
+    "shapeuq.methods.deepsdf.atlas_resource",
 )
 #: discovery imports every module of this package (the layer above the runners: named, never imported here)
 EXPERIMENT_PACKAGE = "shapeuq.experiments"
@@ -51,6 +52,7 @@ KINDS: dict[str, core.Registry] = {
     "scenarios": core.SCENARIOS,
     "metrics": core.METRIC_FUNCTIONS,
     "experiments": core.EXPERIMENTS,
+    "resources": core.RESOURCES,
 }
 
 

@@ -426,10 +426,11 @@ class Progress:
 
 def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
              scheduler: str | None = None, fresh: bool = False, quiet: bool = False,
-             max_maps: int | None = None) -> dict[Status, int]:
+             max_maps: int | None = None, planned: bool = False) -> dict[Status, int]:
     """Run the cells not already `ok` and current (all with fresh) and write each result; return
     status counts. Current: no metric function that scored the row changed since, and its array
-    files are intact.
+    files are intact. The cells are planned in the store first, unless the caller did (`planned`,
+    e.g. `shapeuq run`, which plans the whole suite once).
 
     Cells of unavailable methods are recorded as `skipped` with the reason, without running.
     `max_maps` overrides the memory mappings at which a worker is recycled (`worker.recycle_limit`).
@@ -438,7 +439,8 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
         raise ValueError(f"unknown executor {executor!r}; choose local or dask")
     jobs = jobs or default_jobs()
     store.acquire()  # one runner per results directory (a second gets StoreBusy); released in the finally
-    store.plan(suite, cells, metric_columns(cells))
+    if not planned:
+        store.plan(suite, cells, metric_columns(cells))
     code = metric_versions(sorted({m for c in cells for m in c.metrics}), core.METRIC_FUNCTIONS)
     current = {c.key: {k: code[k] for k in (f"metric.{m}" for m in c.metrics)} for c in cells}
     to_run = cells if fresh else _to_run(cells, store, suite, current)

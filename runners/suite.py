@@ -43,6 +43,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 SUITES_DIR = Path(__file__).resolve().parents[1] / "suites"  # suites/ at the repository root
+BUILTIN_NEEDS = ("normals", "truth")  # what a method's `needs` may name besides registered resources
 SPLITS = ("train", "test", "all")  # a dataset may declare its own with a `split_names` attribute
 TOP_KEYS = ("name", "description", "seed", "atlas", "defaults", "experiments")
 DEFAULT_KEYS = ("timeout_s", "repetitions", "dataset", "shapes")
@@ -238,38 +239,28 @@ def _scenario_params(name: str, values: dict, check: _Checker, where: str) -> di
     return json.loads(canonical_json(out))
 
 
-_DIGESTS: dict[tuple, str] = {}
-
-
-def atlas_path(atlas: str):
-    """The checkpoint file an atlas name or path stands for."""
-    from shapeuq.methods.deepsdf.atlas import resolve
-
-    return resolve(atlas)
+def atlas_path(atlas: str) -> Path:
+    """The file the suite's `atlas` stands for (the "atlas" resource's, `core.registry.RESOURCES`)."""
+    return core.RESOURCES.get("atlas").path(atlas)
 
 
 def atlas_digest(atlas: str, check: _Checker) -> str:
-    """sha256 of the checkpoint file that `atlas` names (a shipped name or a path), cached per
-    (file, inode, size, mtime, ctime). A shipped name whose file is missing gives "missing" (its
-    cells then say how to train it); anything else that is no checkpoint is refused."""
-    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR, NAMED, resolve
+    """sha256 of the file the suite's `atlas` names (it joins every cell's key), as the "atlas"
+    resource gives it: "missing" for a shipped name whose file is not there; a spec that names no
+    atlas is refused here, before any cell is built."""
+    try:
+        return core.RESOURCES.get("atlas").digest(atlas)
+    except ValueError as exc:
+        raise check.fail("atlas", str(exc)) from None
 
-    path = resolve(atlas)
-    if not path.is_file():
-        if atlas in NAMED:
-            return "missing"
-        raise check.fail("atlas", f"unknown atlas {atlas!r}: no checkpoint file at {path}; allowed: "
-                                  f"{', '.join(NAMED)} (shipped in {CHECKPOINT_DIR}) or the path of a "
-                                  ".safetensors file written by `shapeuq train-atlas`")
-    stat = path.stat()
-    ident = (str(path.resolve()), stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
-    if ident not in _DIGESTS:
-        h = hashlib.sha256()
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-        _DIGESTS[ident] = h.hexdigest()
-    return _DIGESTS[ident]
+
+def _check_needs(cls: Any, check: _Checker, where: str) -> None:
+    """The resources the method's `needs` name are registered (a method declares what it loads)."""
+    unknown = sorted(n for n in cls.needs if n not in BUILTIN_NEEDS and n not in core.RESOURCES)
+    if unknown:
+        raise check.fail(where, f"method {cls.name!r} needs {', '.join(unknown)}, which no module registers as a "
+                                f"resource; registered: {', '.join(core.RESOURCES.names()) or '(none)'} "
+                                f"(besides {', '.join(BUILTIN_NEEDS)})")
 
 
 def _metric_options(names: tuple[str, ...], given: dict, check: _Checker, where: str) -> dict[str, dict]:
@@ -373,6 +364,7 @@ def _method_and_scenario_variants(exp_name: str, table: dict, timeout_s: float, 
     methods: list[MethodVariant] = []
     for entry, ewhere, mname in _entries(table, "methods", core.METHODS, check, where):
         cls = core.METHODS.get(mname)
+        _check_needs(cls, check, f"{ewhere}.method")
         m_timeout = check.positive(entry.get("timeout_s", timeout_s), f"{ewhere}.timeout_s")
         for label, values in _variants(entry, "methods", check, ewhere):
             try:
@@ -450,7 +442,8 @@ def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker
         inputs = cls.input_digests(mparams, str(atlas_path(atlas))) if atlas_sha256 != "missing" else {}
         for sname, slabel, sparams in scenarios:
             modules = tuple(dict.fromkeys(
-                base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]))
+                base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]
+                + [discovery.origin("resources", n) for n in sorted(cls.needs) if n in core.RESOURCES]))
             for shape in settings.shapes:
                 for rep in range(settings.repetitions):
                     cells.append(Cell(

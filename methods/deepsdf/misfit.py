@@ -31,7 +31,6 @@ and says which command fits it.
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from shapeuq.core.digest import file_sha256
 from shapeuq.core.types import SURFACES, MethodUnavailable
 
 D0_MM = 10.0   # distance scale of the data-distance feature
@@ -151,10 +151,6 @@ def misfit_path(atlas_path: str | Path) -> Path:
     return p.with_name(p.stem + ".misfit.json")
 
 
-def file_sha256(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def save_models(atlas_path: str | Path, models: dict[str, MisfitModel]) -> Path:
     """Write (merge) models into `<atlas>.misfit.json`, each stamped with the atlas's sha256."""
     out = misfit_path(atlas_path)
@@ -176,6 +172,17 @@ def input_digests(params: dict[str, Any], atlas_path: str) -> dict[str, str]:
     return {"misfit_sha256": file_sha256(file) if file.is_file() else "missing"}
 
 
+_MODELS: dict[str, dict[str, Any]] = {}
+
+
+def _models(file: Path) -> dict[str, Any]:
+    """The models of a `<atlas>.misfit.json`, parsed once per version of the file (a worker's cells share it)."""
+    digest = file_sha256(file)
+    if digest not in _MODELS:
+        _MODELS[digest] = json.loads(file.read_text())["models"]
+    return _MODELS[digest]
+
+
 def load_model(atlas: Any, key: str) -> MisfitModel:
     """The model for `key` beside the atlas's checkpoint; MethodUnavailable (naming the fix) if none fits."""
     from shapeuq.methods.deepsdf.atlas import resolve
@@ -186,7 +193,7 @@ def load_model(atlas: Any, key: str) -> MisfitModel:
            "or use predictive='latent' / 'observation'")
     if not file.is_file():
         raise MethodUnavailable(f"no misfit model for atlas {atlas.name!r} ({file} is missing); {fix}")
-    entry = json.loads(file.read_text())["models"].get(key)
+    entry = _models(file).get(key)
     if entry is None:
         raise MethodUnavailable(f"{file} has no misfit model for {key}; {fix}")
     if path.is_file() and entry.get("atlas_sha256") != file_sha256(path):
