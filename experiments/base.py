@@ -32,6 +32,8 @@ class Presentation:
     surface_maps: draw each method's refitted mean surfaces coloured by std and |error|
         (`shapeuq publish`) for the first condition whose scenario label contains this text
         ("" = the first condition); None draws none.
+    compare_to: the method label every other row is compared with, paired on the same cells (the
+        mean difference of the ranked column, its interval and a Holm-corrected paired test); "" none.
     """
 
     title: str = ""
@@ -43,6 +45,7 @@ class Presentation:
     findings: tuple[Callable, ...] = ()
     extras: tuple[Callable, ...] = ()
     surface_maps: str | None = None
+    compare_to: str = ""
 
     def __post_init__(self) -> None:
         for part in ("figures", "findings", "extras"):

@@ -15,6 +15,7 @@ from shapeuq.experiments.base import CAL, CALIBRATION_POINTS, MESH, REFERENCE_NO
 from shapeuq.publisher.figures import ac_boxplots_by_condition
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
+from shapeuq.publisher.volumes import volume_extras
 
 BASELINE_METHODS = ("spsr", "bssd", "spsr-dist", "bssd-dist")
 
@@ -75,7 +76,7 @@ def baselines_finding(rows) -> Finding:
 BASELINES = register(Experiment(
     name="baselines",
     description="Fig. 4: SPSR and BSSD (oracle/estimated normals) against the DeepSDF samplers",
-    metrics=("calibration", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost"),
+    metrics=("calibration", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost", "volumes"),
     metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL, "calibration_distance": CAL},
     show=Presentation(
         "Baselines (the paper's Fig. 4)",
@@ -90,5 +91,6 @@ BASELINES = register(Experiment(
         "Uncertainty-aware surface reconstruction without a shape prior, on the same observations.",
         figures=(ac_boxplots_by_condition,),
         findings=(baselines_finding,),
-        surface_maps="normals=oracle"),
+        surface_maps="normals=oracle",
+        compare_to="laplace", extras=(volume_extras("baselines"),)),
 ))

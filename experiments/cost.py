@@ -58,5 +58,6 @@ COST = register(Experiment(
         ("One chain, 50 warm-up steps, 50/100/500 samples; one CPU thread per cell (the paper used a GPU). "
          "ESS: ArviZ bulk ESS (rank-normalised), mean over the latent dimensions.",),
         "Effective sample size, wall time and gradient evaluations per sampler and engine.",
-        figures=(ess_and_cost,)),
+        figures=(ess_and_cost,),
+        compare_to="nuts-numpyro"),
 ))

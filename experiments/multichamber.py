@@ -10,6 +10,7 @@ import numpy as np
 from shapeuq.experiments.base import MESH, Experiment, Presentation, register
 from shapeuq.publisher.figures import pyplot, row_label
 from shapeuq.publisher.layout import GEOMETRY_NOTE
+from shapeuq.publisher.volumes import volume_extras
 
 POINT_ESTIMATE = "deepsdf-map"  # drawn once beside the samplers, for contrast
 
@@ -51,7 +52,7 @@ def rv_certainty(rows: list[dict], out_dir: Path, experiment: str, load) -> Path
 MULTICHAMBER = register(Experiment(
     name="multichamber",
     description="Fig. 3: 200 LV points only; CD/HD of the inferred RV, RV certainty map against the true RV",
-    metrics=("geometry", "rv_certainty", "cost"),
+    metrics=("geometry", "rv_certainty", "cost", "volumes"),
     metric_options={"geometry": MESH},
     show=Presentation(
         "Multichamber (the paper's Fig. 3)",
@@ -62,5 +63,6 @@ MULTICHAMBER = register(Experiment(
                         "at least half of the posterior samples; precision = their fraction within 2h of the "
                         "true RV endocardium, recall = the fraction of true-surface voxels placed within 2h."),
         "200 LV points only: how well is the unobserved RV inferred?",
-        figures=(rv_certainty,)),
+        figures=(rv_certainty,),
+        compare_to="nuts-numpyro", extras=(volume_extras("multichamber"),)),
 ))

@@ -75,5 +75,6 @@ NOISE = register(Experiment(
                            "is sampled jointly with the latent code."),
         "100 LV points with injected noise sigma_in along the normal; zeta^2 fixed or inferred.",
         figures=(ac_boxplots_by_condition, zeta2_scatter),
-        findings=(noise_finding,)),
+        findings=(noise_finding,),
+        compare_to="nuts-numpyro (zeta2 inferred)"),
 ))

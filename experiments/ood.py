@@ -6,6 +6,7 @@ from __future__ import annotations
 from shapeuq.experiments.base import CAL, MESH, Experiment, Presentation, healthy, label_means, ok_rows, register
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
+from shapeuq.publisher.volumes import volume_extras
 
 OOD_STD_RATIO = 1.5
 HEALTHY_FALLBACK = "samplers"  # the experiment whose healthy rows stand in when ood has no healthy hearts
@@ -40,7 +41,7 @@ OOD = register(Experiment(
     name="ood",
     description=("out of distribution: the same observation model on healthy and pathological test hearts; "
                  "do the std and the AUSE say where the reconstruction is less reliable?"),
-    metrics=("calibration", "localisation", "geometry", "cost"),
+    metrics=("calibration", "localisation", "geometry", "cost", "volumes"),
     metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL},
     show=Presentation(
         "Out of distribution: pathological hearts",
@@ -50,5 +51,6 @@ OOD = register(Experiment(
                                           "its rows on the healthy hearts (the samplers experiment's, same "
                                           "observation model, when this suite's ood experiment has no healthy hearts)."),
         "Pathological test hearts (dilated, hypertrophic, RV-dilated), 100 points on all four surfaces.",
-        findings=(ood_finding,)),
+        findings=(ood_finding,),
+        compare_to="nuts-numpyro", extras=(volume_extras("ood"),)),
 ))

@@ -14,6 +14,7 @@ from shapeuq.experiments.base import (CAL, DEEPSDF, MESH, REFERENCE_NOTE, SAMPLE
 from shapeuq.publisher.figures import ac_boxplots_by_condition
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
+from shapeuq.publisher.volumes import volume_extras
 
 # the goals a calibrated and localising UQ method should reach on the healthy hearts
 GOAL_ECE, GOAL_SPEARMAN, GOAL_AUSE_SHARE = 0.05, 0.4, 0.5
@@ -63,7 +64,7 @@ def localisation_finding(rows) -> Finding:
 SAMPLERS_EXPERIMENT = register(Experiment(
     name="samplers",
     description="Fig. 2: Laplace, HMC and NUTS on Pyro and NumPyro; AC over 20 levels, ECE, CRPS, sharpness",
-    metrics=("calibration", "localisation", "geometry", "sampling", "cost"),
+    metrics=("calibration", "localisation", "geometry", "sampling", "cost", "volumes"),
     metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL},
     show=Presentation(
         "Samplers (the paper's Fig. 2)",
@@ -72,5 +73,6 @@ SAMPLERS_EXPERIMENT = register(Experiment(
         "Laplace (multimodal), HMC and NUTS on Pyro and NumPyro, on the same observations.",
         figures=(ac_boxplots_by_condition,),
         findings=(samplers_finding, localisation_finding),
-        surface_maps=""),
+        surface_maps="",
+        compare_to="nuts-numpyro", extras=(volume_extras("samplers"),)),
 ))

@@ -97,5 +97,6 @@ SPARSITY = register(Experiment(
         "abs_sdf_nodes_mm", (GEOMETRY_NOTE, CALIBRATION_NOTE),
         "NUTS from 20 l LV points in the lower l/5 of the y-range (l = 1..5); MMSE mesh nodes.",
         figures=(error_std_boxplots,),
-        findings=(sparsity_finding,)),
+        findings=(sparsity_finding,),
+        compare_to="nuts-numpyro"),
 ))

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from shapeuq.core.registry import EXPERIMENTS
 from shapeuq.runners.discovery import discover_experiments
 
-CI_NOTE = "Cells: mean [95% percentile-bootstrap interval] over hearts and repetitions; n = cells with status ok."
+CI_NOTE = ("Cells: mean of the heart means [95% hierarchical bootstrap interval: hearts, then their repetitions]; "
+           "n = cells with status ok.")
 GEOMETRY_NOTE = ("CD: Chamfer distance, unsquared and symmetric (mean of the two directed mean "
                  "point-to-surface distances, 30,000 area-uniform points per mesh); HD: Hausdorff distance "
                  "(max of the two directed maxima); HD95: the same with 95th percentiles; all in mm, "

@@ -69,7 +69,9 @@ def compare(table, ok_by_row: dict[tuple[str, str], list[dict]], spec: MetricSpe
     for scenario in dict.fromkeys(r.scenario for r in table.rows):
         rows = [r for r in table.rows if r.scenario == scenario]
         values = {r.label: cell_values(ok_by_row.get((r.label, r.scenario), []), spec.name) for r in rows}
-        ranked = {r.label: values[r.label] for r in rows if not r.reference and values[r.label]}
+        # a row with an unconverged MCMC cell is shown but not ranked (the convergence gate)
+        ranked = {r.label: values[r.label] for r in rows
+                  if not r.reference and values[r.label] and not getattr(r, "unconverged", False)}
         ranks = tied_ranks(ranked, spec.direction, alpha=ALPHA, seed=seed) if ranked else {}
         counts = {k: list(ranks.values()).count(k) for k in set(ranks.values())}
         for r in rows:

@@ -21,12 +21,14 @@ from typing import Any
 
 from shapeuq.core.registry import MetricSpec
 from shapeuq.core.status import Status
-from shapeuq.publisher.bootstrap import Summary, bootstrap_mean
+from shapeuq.publisher.bootstrap import Summary
 from shapeuq.publisher.figures import calibration_curves
 from shapeuq.publisher.findings import findings as compute_findings
 from shapeuq.publisher.findings import write_findings_block
 from shapeuq.publisher.html import Section, render_html
 from shapeuq.publisher.layout import CI_NOTE, layout_for, presentation
+from shapeuq.publisher.paired import (compare, csv_fields, paired_header, paired_note, paired_text, rank_text,
+                                      summary)
 from shapeuq.runners.store import Store
 
 MISSING = "—"
@@ -47,6 +49,8 @@ class TableRow:
     values: dict[str, Summary]
     reasons: list[str] = field(default_factory=list)
     rank: int | None = None
+    rank_tied: bool = False  # another row of the condition has the same rank (the paired tests do not separate them)
+    versus: Any = None  # publisher.paired.Versus: the paired comparison with the table's comparison row
     per_heart: dict[str, dict[str, float]] = field(default_factory=dict)  # heart -> column -> mean over reps
 
     def mean(self, column: str) -> float | None:
@@ -67,6 +71,7 @@ class Table:
     notes: tuple[str, ...] = ()
     summary: str = ""
     extra: list[str] = field(default_factory=list)  # Markdown shown after the table (e.g. the control's pooling)
+    compare_to: str = ""  # the method label other rows are compared with, paired (Presentation.compare_to)
 
     @property
     def several_scenarios(self) -> bool:
@@ -91,25 +96,6 @@ def _reasons(rows: list[dict]) -> list[str]:
     return [f"{n}x {why}" for why, n in out.most_common()]
 
 
-def _rank_key(spec: MetricSpec, value: float) -> float:
-    if spec.direction == "higher":
-        return -value
-    if spec.direction.startswith("target:"):
-        return abs(value - float(spec.direction[7:]))
-    return value
-
-
-def _assign_ranks(table: Table) -> None:
-    spec = next((c for c in table.columns if c.name == table.rank_by), None)
-    if spec is None or spec.direction == "info":
-        return
-    for scenario in dict.fromkeys(r.scenario for r in table.rows):  # ranks compare one condition's rows only
-        ranked = sorted((r for r in table.rows if r.scenario == scenario and not r.reference
-                         and r.mean(spec.name) is not None), key=lambda r: _rank_key(spec, r.mean(spec.name)))
-        for i, row in enumerate(ranked, 1):
-            row.rank = i
-
-
 def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> dict[str, Table]:
     """experiment -> Table, rows in plan order; each column's mean and bootstrap CI over ok cells."""
     specs = {c["name"]: c for c in store.columns()}
@@ -126,19 +112,24 @@ def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> di
             names.append("runtime_s")
         columns = [_spec(specs.get(n) or (RUNTIME if n == "runtime_s" else {"name": n})) for n in names]
         layout = layout_for(exp, names)
+        show = presentation(exp)
         table = Table(experiment=exp, columns=columns, shown=[c for c in layout.columns if c in names],
-                      rank_by=layout.rank_by, title=layout.title, notes=layout.notes, summary=layout.summary)
+                      rank_by=layout.rank_by, title=layout.title, notes=layout.notes, summary=layout.summary,
+                      compare_to=getattr(show, "compare_to", "") or "")
+        ok_by_row = {}
         for (label, scenario), rows in by_row.items():
             ok = [r for r in rows if r["status"] == Status.OK]
+            ok_by_row[(label, scenario)] = ok
             values = {}
             for col in names:
                 vals = [r["metrics"].get(col, r["runtime_s"] if col == "runtime_s" else None) for r in ok]
-                values[col] = bootstrap_mean(vals, seed=seed)
+                values[col] = summary(vals, [r["shape"] for r in ok], seed=seed)
             table.rows.append(TableRow(
                 label=label, method=rows[0]["method"], scenario=scenario, reference=rows[0]["reference"],
                 n_ok=len(ok), n_cells=len(rows), values=values,
                 reasons=_reasons(rows), per_heart=_per_heart(ok, names)))
-        _assign_ranks(table)
+        compare(table, ok_by_row, next((c for c in columns if c.name == table.rank_by), None), table.compare_to,
+                seed=seed)
         tables[exp] = table
     return tables
 
@@ -263,15 +254,15 @@ def _cell_text(row: TableRow, col: str) -> str:
 def _headers(table: Table, columns: list[str]) -> list[str]:
     by_name = {c.name: c for c in table.columns}
     head = ["rank", "method"] + (["scenario"] if table.several_scenarios else []) + ["cells ok"]
-    return head + [by_name[c].header for c in columns] + ["notes"]
+    return head + [by_name[c].header for c in columns] + ([paired_header(table)] if table.compare_to else []) + ["notes"]
 
 
 def _row_cells(table: Table, row: TableRow, columns: list[str]) -> list[str]:
-    rank = "ref" if row.reference else (str(row.rank) if row.rank else MISSING)
-    cells = [rank, row.label + (REFERENCE_MARK if row.reference else "")]
+    cells = [rank_text(row), row.label + (REFERENCE_MARK if row.reference else "")]
     cells += [row.scenario] if table.several_scenarios else []
     cells.append(f"{row.n_ok}/{row.n_cells}")
     cells += [_cell_text(row, c) for c in columns]
+    cells += [paired_text(table, row)] if table.compare_to else []
     cells.append("; ".join(row.reasons) if row.reasons else "")
     return cells
 
@@ -281,7 +272,7 @@ def markdown_table(table: Table, columns: list[str] | None = None) -> list[str]:
     head = _headers(table, cols)
     n_left = 3 + table.several_scenarios
     lines = ["| " + " | ".join(head) + " |",
-             "|" + "|".join(["---"] * n_left + ["---:"] * len(cols) + ["---"]) + "|"]
+             "|" + "|".join(["---"] * n_left + ["---:"] * (len(cols) + bool(table.compare_to)) + ["---"]) + "|"]
     for row in table.rows:
         lines.append("| " + " | ".join(c.replace("|", "/") for c in _row_cells(table, row, cols)) + " |")
     return lines
@@ -290,8 +281,10 @@ def markdown_table(table: Table, columns: list[str] | None = None) -> list[str]:
 def table_notes(table: Table) -> list[str]:
     ranked = next((c for c in table.columns if c.name == table.rank_by), None)
     within = " of the same scenario" if table.several_scenarios else ""
-    rank = f"rank: by {ranked.header} among the non-reference rows{within}. " if ranked else ""
-    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *table.notes]
+    rank = (f"rank: by {ranked.header} among the non-reference rows{within}: 1 + the rows that a Holm-corrected "
+            "paired test (sign flips of heart means, all pairs) finds better at 0.05, '=k' a shared rank. "
+            if ranked else "")
+    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *([paired_note(table)] if table.compare_to else []), *table.notes]
 
 
 def render_markdown(table: Table, prov: dict[str, Any], figures: list[Path] = ()) -> str:
@@ -315,14 +308,16 @@ def write_csv(table: Table, path: Path) -> None:
         writer = csv.writer(fh)
         names = [c.name for c in table.columns]
         writer.writerow(["label", "method", "scenario", "reference", "rank", "cells_ok", "cells"]
-                        + [f"{n}{suffix}" for n in names for suffix in ("", "_lo", "_hi")] + ["notes"])
+                        + [f"{n}{suffix}" for n in names for suffix in ("", "_lo", "_hi")]
+                        + [f"paired_{k}" for k in ("diff", "diff_lo", "diff_hi", "p_wilcoxon", "p_permutation",
+                                                    "p_holm")] + ["notes"])
         for row in table.rows:
             vals = []
             for n in names:
                 s = row.values[n]
                 vals += ["" if not math.isfinite(v) else repr(v) for v in (s.mean, s.lo, s.hi)]
             writer.writerow([row.label, row.method, row.scenario, int(row.reference), row.rank or "", row.n_ok,
-                             row.n_cells] + vals + ["; ".join(row.reasons)])
+                             row.n_cells] + vals + csv_fields(row) + ["; ".join(row.reasons)])
 
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
@@ -355,7 +350,9 @@ def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> 
             k: list[Any] = [row.rank if row.rank else None, row.label]
             k += [row.scenario] if table.several_scenarios else []
             k.append(row.n_ok)
-            k += [row.mean(c) for c in cols] + [len(row.reasons)]
+            k += [row.mean(c) for c in cols]
+            k += [row.versus.comparison.difference.estimate if row.versus else None] if table.compare_to else []
+            k.append(len(row.reasons))
             keys.append(k)
         by_name = {c.name: c for c in table.columns}
         details = [{"name": row.label + (f" · {row.scenario}" if table.several_scenarios else ""),

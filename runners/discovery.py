@@ -31,6 +31,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.metrics.certainty",
     "shapeuq.metrics.control",
     "shapeuq.metrics.misfit",
+    "shapeuq.metrics.volumes",
     "shapeuq.methods.references",
     "shapeuq.methods.deepsdf.map_method",
     "shapeuq.methods.laplace",

@@ -11,7 +11,8 @@ from shapeuq.core.registry import MetricSpec
 from shapeuq.publisher import figures as figs
 from shapeuq.publisher.bootstrap import bootstrap_mean
 from shapeuq.publisher.findings import FINDINGS_BEGIN, FINDINGS_END, Finding, write_findings_block
-from shapeuq.publisher.publish import Table, TableRow, _assign_ranks, _figures
+from shapeuq.publisher.paired import compare
+from shapeuq.publisher.publish import Table, TableRow, _figures
 
 
 def cell(method, scenario, heart, ac, ece=0.1, **sp):
@@ -68,11 +69,14 @@ def test_reliability_band_is_over_hearts():
 
 def test_ranks_compare_rows_of_one_condition_only():
     spec = MetricSpec("err", "mm", "lower", "")
-    rows = [TableRow(label=m, method=m, scenario=sc, reference=False, n_ok=1, n_cells=1,
-                     values={"err": bootstrap_mean([v])})
-            for m, sc, v in (("a", "20 pts", 3.0), ("b", "20 pts", 2.0), ("a", "100 pts", 1.0), ("b", "100 pts", 1.5))]
+    means = (("a", "20 pts", 3.0), ("b", "20 pts", 2.0), ("a", "100 pts", 1.0), ("b", "100 pts", 1.5))
+    rows = [TableRow(label=m, method=m, scenario=sc, reference=False, n_ok=8, n_cells=8,
+                     values={"err": bootstrap_mean([v])}) for m, sc, v in means]
+    # eight hearts per row, each row its own offset: every pair within a condition is separated
+    ok = {(m, sc): [{"shape": f"h{h}", "repetition": 0, "metrics": {"err": v + 0.1 * h}} for h in range(8)]
+          for m, sc, v in means}
     table = Table("sparsity", [spec], rows, rank_by="err")
-    _assign_ranks(table)
+    compare(table, ok, spec, "")
     assert [(r.label, r.scenario, r.rank) for r in table.rows] == [
         ("a", "20 pts", 2), ("b", "20 pts", 1), ("a", "100 pts", 1), ("b", "100 pts", 2)]
 
