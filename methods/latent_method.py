@@ -70,8 +70,9 @@ class LatentPosteriorMethod(Method):
     @classmethod
     def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
         from shapeuq.methods.deepsdf.misfit import input_digests
+        from shapeuq.methods.deepsdf.prior_fit import prior_digests
 
-        return input_digests(params, atlas_path)
+        return {**input_digests(params, atlas_path), **prior_digests(atlas_path)}  # starts draw from the data prior
 
 
 def split_noise(samples: np.ndarray, infer_noise: bool) -> tuple[np.ndarray, np.ndarray | None]:

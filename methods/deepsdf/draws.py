@@ -8,9 +8,9 @@ miscalibration it shows is inference error, not model misfit.
 
 A draw whose four level sets do not all close inside the atlas's box at MESH_RESOLUTION is redrawn
 (the next seed of the same id): the control needs meshes to place observed points on. Built
-shapes are cached on disk beside the cohort (`$SHAPEUQ_CACHE/atlas-draws/<atlas digest>/`). The shape
-keeps what simulation-based calibration needs in `params`: `latent` (z*), the prior's mean and its
-leading principal directions (`sbc_directions`, unit rows, largest variance first).
+shapes are cached on disk beside the cohort (`$SHAPEUQ_CACHE/atlas-draws/<atlas and prior digests>/`).
+The shape keeps what simulation-based calibration needs in `params`: `latent` (z*), the prior's
+mean and the SBC directions (`sbc_directions`: unit rows, largest training variance first).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from shapeuq.datasets.shape import Shape
 
 N_DRAWS = 24
 MESH_RESOLUTION = 96
-SBC_DIRECTIONS = 4
+SBC_DIRECTIONS = 8
 MAX_REDRAWS = 50
 
 
@@ -96,13 +96,18 @@ class AtlasDraws:
 
     @property
     def version(self) -> str:
-        """The atlas checkpoint's sha256 (first 16 hex): another atlas is another dataset."""
+        """The atlas checkpoint's sha256 (first 16 hex) and its prior file's (first 8, see
+        `prior_fit.prior_digests`), with the number of SBC directions: the draws come from that
+        prior, so another atlas or another prior is another dataset."""
         from shapeuq.methods.deepsdf.atlas import resolve
+        from shapeuq.methods.deepsdf.prior_fit import prior_digests
 
         path = Path(resolve(self.atlas_name))
         if not path.is_file():
             return f"atlas-{self.atlas_name}-missing"
-        return f"atlas-{self.atlas_name}-{hashlib.sha256(path.read_bytes()).hexdigest()[:16]}"
+        prior = prior_digests(path)["prior_sha256"][:8]
+        return (f"atlas-{self.atlas_name}-{hashlib.sha256(path.read_bytes()).hexdigest()[:16]}"
+                f"-prior-{prior}-sbc{SBC_DIRECTIONS}")
 
     @property
     def description(self) -> str:
@@ -161,7 +166,7 @@ class AtlasDraws:
             except ValueError:  # a level set open at the box or empty: redraw
                 continue
             params = {"latent": z.astype(np.float64), "prior_mean": np.asarray(mean, dtype=np.float64),
-                      "sbc_directions": principal_directions(cov), "atlas": self.atlas_name, "redraws": attempt}
+                      "sbc_directions": sbc_directions(atlas.training_latents), "atlas": self.atlas_name, "redraws": attempt}
             return AtlasShape(shape_id, atlas, z, [m[0] for m in meshes], [m[1] for m in meshes], params)
         raise ValueError(f"atlas {self.atlas_name!r}: {MAX_REDRAWS} data-prior draws for {shape_id} all give a level "
                          "set that is open or empty in the atlas's box; the atlas is too rough for the control")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -76,6 +77,12 @@ class DeepSDFMAP(Method):
     needs = frozenset({"atlas"})
     requires = ("torch",)
     version = "1"
+
+    @classmethod
+    def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
+        from shapeuq.methods.deepsdf.prior_fit import prior_digests
+
+        return prior_digests(atlas_path)  # the restarts draw from the data prior
 
     def check(self, observation: Observation, context: Context) -> None:
         super().check(observation, context)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shapeuq.metrics.calibration import LEVELS, ece, level_column
-from shapeuq.metrics.control import SBC_DIRECTIONS, sbc_uniformity
+from shapeuq.metrics.control import SBC_DIRECTIONS, expected_coverage_test, sbc_uniformity
 from shapeuq.runners.store import Store
 
 DRAWS = [f"draw-{i}" for i in range(12)]
@@ -70,8 +70,11 @@ def test_pooled_coverage_is_calibrated(control_rows, method):
     single = np.mean([r["metrics"]["ece"] for r in rows])
     floor = np.mean([r["metrics"]["ece_floor"] for r in rows])
     assert single < 2.0 * floor  # one replicate's ECE is at its floor, not above it
-    ranks = np.concatenate([[r["metrics"][f"sbc_rank_pc{j + 1}"] for j in range(SBC_DIRECTIONS)] for r in rows])
+    ranks = np.array([r["metrics"][f"sbc_rank_pc{j + 1}"] for r in rows for j in range(SBC_DIRECTIONS)
+                      if f"sbc_rank_pc{j + 1}" in r["metrics"]])
+    assert len(ranks) == 7 * len(rows)  # the tiny atlas's 8 training latents span 7 directions
     assert sbc_uniformity(ranks)[1] > 0.01
+    assert expected_coverage_test([r["metrics"]["coverage_excess"] for r in rows])[1] > 0.01
 
 
 def test_atlas_draws_are_cached_and_reload_equal(tmp_path, monkeypatch):
