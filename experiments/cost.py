@@ -52,11 +52,13 @@ COST = register(Experiment(
     metrics=("sampling", "cost"),
     show=Presentation(
         "Cost (the paper's Table I)",
-        ("ess_bulk_mean", "runtime_s", "grad_evals", "ess_per_s", "ess_per_grad", "warmup_s", "sampling_s",
+        ("ess_bulk_mean", "ess_bulk_at_cap", "runtime_s", "grad_evals", "ess_per_s", "ess_per_grad", "warmup_s", "sampling_s",
          "peak_rss_mb"),
         "ess_per_s",
         ("One chain, 50 warm-up steps, 50/100/500 samples; one CPU thread per cell (the paper used a GPU). "
-         "ESS: ArviZ bulk ESS (rank-normalised), mean over the latent dimensions.",),
+         "ESS: ArviZ bulk ESS (rank-normalised), mean over the latent dimensions; ArviZ caps it at N log10 N "
+         "(N draws), and ess_bulk_at_cap is the fraction of dimensions at that cap, where ESS says only "
+         "'at least'. One chain cannot be checked for convergence (no R-hat): such cells are not ranked.",),
         "Effective sample size, wall time and gradient evaluations per sampler and engine.",
         figures=(ess_and_cost,),
         compare_to="nuts-numpyro"),

@@ -68,7 +68,8 @@ SAMPLERS_EXPERIMENT = register(Experiment(
     metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL},
     show=Presentation(
         "Samplers (the paper's Fig. 2)",
-        ("ece", "crps_mm", "sharpness90_mm", "mean_std_mm", "rhat_max", "ess_bulk_mean", "cd_mm", "runtime_s"),
+        ("ece", "crps_mm", "sharpness90_mm", "mean_std_mm", "rhat_max", "ess_bulk_min", "ess_tail_min",
+         "ess_bulk_at_cap", "cd_mm", "runtime_s"),
         "ece", (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE),
         "Laplace (multimodal), HMC and NUTS on Pyro and NumPyro, on the same observations.",
         figures=(ac_boxplots_by_condition,),

@@ -20,7 +20,7 @@ import numpy as np
 
 from shapeuq.experiments.base import CAL, Experiment, Presentation, ok_rows, register
 from shapeuq.metrics.calibration import LEVELS, ece, level_column
-from shapeuq.metrics.control import SBC_DIRECTIONS, SBC_DRAWS, sbc_uniformity
+from shapeuq.metrics.control import SBC_BINS, SBC_DIRECTIONS, SBC_DRAWS, expected_coverage_test, sbc_uniformity
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE
 
@@ -39,6 +39,8 @@ class ControlRow:
     ece_near: float | None
     ranks: np.ndarray
     sbc_p: float | None
+    coverage_excess: float | None = None  # mean over replicates (0 when calibrated)
+    coverage_p: float | None = None  # t-test over replicates that it is 0
 
 
 def _mean(xs) -> float | None:
@@ -57,11 +59,14 @@ def control_summary(rows: list[dict]) -> list[ControlRow]:
         ac = np.array([[r["metrics"][level_column(q)] for q in LEVELS] for r in rs])
         ranks = np.array([r["metrics"][f"sbc_rank_pc{j + 1}"] for r in rs for j in range(SBC_DIRECTIONS)
                           if f"sbc_rank_pc{j + 1}" in r["metrics"]], dtype=int)
+        excess = [r["metrics"]["coverage_excess"] for r in rs if "coverage_excess" in r["metrics"]]
+        coverage = expected_coverage_test(excess) if len(excess) >= 3 else (None, None)
         out.append(ControlRow(
             method=rs[0]["method"], label=label, replicates=len(rs), pooled_ece=ece(ac.mean(axis=0)),
             mean_ece=float(np.mean([r["metrics"]["ece"] for r in rs])),
             floor=_mean(r["metrics"].get("ece_floor") for r in rs), ece_near=_mean(r["metrics"].get("ece_near") for r in rs),
-            ranks=ranks, sbc_p=sbc_uniformity(ranks)[1] if len(ranks) else None))
+            ranks=ranks, sbc_p=sbc_uniformity(ranks)[1] if len(ranks) else None,
+            coverage_excess=coverage[0], coverage_p=coverage[1]))
     return out
 
 
@@ -74,17 +79,20 @@ def control_lines(summary: list[ControlRow]) -> list[str]:
     if not summary:
         return []
     lines = ["| method | replicates | pooled ECE | ECE of one replicate | its Monte Carlo floor | ECE near the surfaces "
-             "| SBC ranks | SBC p |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| SBC ranks | SBC p | coverage excess | coverage p |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for c in summary:
         counts = sbc_uniformity(c.ranks)[0].tolist() if len(c.ranks) else []
         lines.append(f"| {c.label} | {c.replicates} | {_fmt(c.pooled_ece)} | {_fmt(c.mean_ece)} | {_fmt(c.floor)} | "
-                     f"{_fmt(c.ece_near)} | {counts or '—'} | {_fmt(c.sbc_p, 2)} |")
+                     f"{_fmt(c.ece_near)} | {counts or '—'} | {_fmt(c.sbc_p, 2)} | {_fmt(c.coverage_excess)} | "
+                     f"{_fmt(c.coverage_p, 2)} |")
     lines += ["", "- pooled ECE: ECE of the mean achieved coverage over the replicates (each replicate a heart drawn "
               "from the atlas's data prior); one replicate's ECE cannot fall below its floor (the predictive scored "
               f"against one of its own held-out draws), because all its points share one latent error. SBC: rank of "
-              f"z* among {SBC_DRAWS} thinned draws along the prior's {SBC_DIRECTIONS} leading principal directions, "
-              "counted in 4 bins; p: chi-square test of uniformity (small p: the posterior is too narrow, too wide "
-              "or shifted)."]
+              f"z* among {SBC_DRAWS} thinned draws along the training latents' {SBC_DIRECTIONS} leading principal "
+              f"directions (docs/metrics.md), counted in {SBC_BINS} bins; p: chi-square test of uniformity (small p: "
+              "the posterior is too narrow, too wide or shifted). Coverage excess: mean over replicates of the "
+              "truth's rank distance from the predictive's centre against its exact expectation (> 0 too wide, "
+              "< 0 too narrow); p: t-test over the replicates that it is 0."]
     return lines
 
 
@@ -108,7 +116,7 @@ def beside_hearts(rows: list[dict], summary: list[ControlRow]) -> list[str]:
 
 
 def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
-    """One rank histogram per method (ranks 0..L in 4 bins) with the uniform expectation and its 95% band."""
+    """One rank histogram per method (ranks 0..L in SBC_BINS bins) with the uniform expectation and its 95% band."""
     shown = [c for c in summary if len(c.ranks)]
     if not shown:
         return None

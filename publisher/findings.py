@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from shapeuq.metrics.convergence import is_unconverged
 from shapeuq.publisher.layout import presentation
 
 
@@ -27,7 +28,9 @@ class Finding:
 
 
 def findings(rows) -> list[Finding]:
-    """The checks that the experiments with rows declare (their `Presentation.findings`), in row order."""
+    """The checks that the experiments with rows declare (their `Presentation.findings`), in row order.
+    Unconverged MCMC cells (`metrics.convergence`) never enter a finding: the checks see the others."""
+    rows = [r for r in rows if not is_unconverged(r.get("metrics") or {})]
     out = []
     for exp in dict.fromkeys(r["experiment"] for r in rows):
         show = presentation(exp)

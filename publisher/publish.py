@@ -21,6 +21,7 @@ from typing import Any
 
 from shapeuq.core.registry import MetricSpec
 from shapeuq.core.status import Status
+from shapeuq.metrics.convergence import unconverged_reason
 from shapeuq.publisher.bootstrap import Summary
 from shapeuq.publisher.figures import calibration_curves
 from shapeuq.publisher.findings import findings as compute_findings
@@ -52,6 +53,12 @@ class TableRow:
     rank_tied: bool = False  # another row of the condition has the same rank (the paired tests do not separate them)
     versus: Any = None  # publisher.paired.Versus: the paired comparison with the table's comparison row
     per_heart: dict[str, dict[str, float]] = field(default_factory=dict)  # heart -> column -> mean over reps
+    n_gated: int = 0  # ok cells under the convergence gate (MCMC cells: they have a `converged` column)
+    n_converged: int = 0  # of those, the cells that meet it; a row with fewer is shown, never ranked
+
+    @property
+    def unconverged(self) -> bool:
+        return self.n_converged < self.n_gated
 
     def mean(self, column: str) -> float | None:
         s = self.values.get(column)
@@ -93,6 +100,8 @@ def _reasons(rows: list[dict]) -> list[str]:
         for key, msg in r["diagnostics"].items():
             if key.startswith("metric_error."):
                 out[f"{key[len('metric_error.'):]} not scored: {_short_error(msg, 90)}"] += 1
+        if r["status"] == Status.OK and r["metrics"].get("converged") == 0.0:
+            out[f"unconverged: {_short_error(unconverged_reason(r['metrics']), 90)}"] += 1
     return [f"{n}x {why}" for why, n in out.most_common()]
 
 
@@ -124,10 +133,12 @@ def build_tables(store: Store, suite: str | None = None, *, seed: int = 0) -> di
             for col in names:
                 vals = [r["metrics"].get(col, r["runtime_s"] if col == "runtime_s" else None) for r in ok]
                 values[col] = summary(vals, [r["shape"] for r in ok], seed=seed)
+            gated = [r["metrics"]["converged"] for r in ok if r["metrics"].get("converged") is not None]
             table.rows.append(TableRow(
                 label=label, method=rows[0]["method"], scenario=scenario, reference=rows[0]["reference"],
                 n_ok=len(ok), n_cells=len(rows), values=values,
-                reasons=_reasons(rows), per_heart=_per_heart(ok, names)))
+                reasons=_reasons(rows), per_heart=_per_heart(ok, names),
+                n_gated=len(gated), n_converged=sum(v >= 0.5 for v in gated)))
         compare(table, ok_by_row, next((c for c in columns if c.name == table.rank_by), None), table.compare_to,
                 seed=seed)
         tables[exp] = table
@@ -260,7 +271,7 @@ def _headers(table: Table, columns: list[str]) -> list[str]:
 def _row_cells(table: Table, row: TableRow, columns: list[str]) -> list[str]:
     cells = [rank_text(row), row.label + (REFERENCE_MARK if row.reference else "")]
     cells += [row.scenario] if table.several_scenarios else []
-    cells.append(f"{row.n_ok}/{row.n_cells}")
+    cells.append(f"{row.n_ok}/{row.n_cells}" + (f" ({row.n_converged} converged)" if row.n_gated else ""))
     cells += [_cell_text(row, c) for c in columns]
     cells += [paired_text(table, row)] if table.compare_to else []
     cells.append("; ".join(row.reasons) if row.reasons else "")
@@ -284,7 +295,10 @@ def table_notes(table: Table) -> list[str]:
     rank = (f"rank: by {ranked.header} among the non-reference rows{within}: 1 + the rows that a Holm-corrected "
             "paired test (sign flips of heart means, all pairs) finds better at 0.05, '=k' a shared rank. "
             if ranked else "")
-    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *([paired_note(table)] if table.compare_to else []), *table.notes]
+    gate = ([f"(k converged): MCMC cells that meet the convergence gate (R-hat <= 1.01, bulk and tail ESS >= 400, "
+             f"no divergence); a row with an unconverged cell is shown and counted but not ranked "
+             f"({sum(r.unconverged for r in table.rows)} such rows here)."] if any(r.n_gated for r in table.rows) else [])
+    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *gate, *([paired_note(table)] if table.compare_to else []), *table.notes]
 
 
 def render_markdown(table: Table, prov: dict[str, Any], figures: list[Path] = ()) -> str:
@@ -307,7 +321,7 @@ def write_csv(table: Table, path: Path) -> None:
     with open(path, "w", newline="") as fh:
         writer = csv.writer(fh)
         names = [c.name for c in table.columns]
-        writer.writerow(["label", "method", "scenario", "reference", "rank", "cells_ok", "cells"]
+        writer.writerow(["label", "method", "scenario", "reference", "rank", "cells_ok", "cells", "cells_converged"]
                         + [f"{n}{suffix}" for n in names for suffix in ("", "_lo", "_hi")]
                         + [f"paired_{k}" for k in ("diff", "diff_lo", "diff_hi", "p_wilcoxon", "p_permutation",
                                                     "p_holm")] + ["notes"])
@@ -317,7 +331,7 @@ def write_csv(table: Table, path: Path) -> None:
                 s = row.values[n]
                 vals += ["" if not math.isfinite(v) else repr(v) for v in (s.mean, s.lo, s.hi)]
             writer.writerow([row.label, row.method, row.scenario, int(row.reference), row.rank or "", row.n_ok,
-                             row.n_cells] + vals + csv_fields(row) + ["; ".join(row.reasons)])
+                             row.n_cells, row.n_converged if row.n_gated else ""] + vals + csv_fields(row) + ["; ".join(row.reasons)])
 
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:

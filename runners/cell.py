@@ -23,6 +23,7 @@ from shapeuq.core import registry as core
 from shapeuq.core import timing
 from shapeuq.core.status import Status
 from shapeuq.core.types import Context, Method, MethodUnavailable, Observation, ObservationError, Reconstruction
+from shapeuq.metrics.convergence import unconverged_reason
 from shapeuq.metrics.geometry import EmptyMeshError
 from shapeuq.runners import discovery
 from shapeuq.runners.result import CellResult, now
@@ -210,6 +211,8 @@ def assemble(cell: Cell, reconstruction: Reconstruction, scores: Scores,
             raise ValueError(f"returned {_nonfinite(val)} in diagnostic {name!r} of method {cell.method!r}")
     diagnostics.update(extra)
     diagnostics.update({f"metric_error.{name}": msg for name, msg in scores.errors.items()})
+    if scores.metrics.get("converged") == 0.0:  # an MCMC cell that misses the gate: stored ok, marked
+        diagnostics["unconverged"] = unconverged_reason(scores.metrics)
     artifacts = {k: np.asarray(v) for k, v in reconstruction.artifacts.items()}
     artifacts.update(scores.arrays)
     for name, arr in artifacts.items():

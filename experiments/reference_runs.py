@@ -1,0 +1,153 @@
+"""Reference posteriors for a suite's sampler cells: long runs, keyed on the posterior, cached.
+
+A reference run is a long, dense-metric NUTS run of exactly the posterior a cell samples (same
+atlas, data-prior file, observation, likelihood, prior, sigma and zeta^2; `metrics.reference.
+reference_key`), gated by the convergence thresholds of `metrics.convergence`. `reference_cells`
+picks one cell per distinct posterior among an experiment's latent-posterior cells on the first
+`shapes` hearts; `build_references` runs what the cache lacks; `accuracy` scores a cell's draws
+against its reference (`metrics.reference.compare_to_reference`). Command:
+`python -m shapeuq.experiments.reference_runs <suite> [--experiment samplers] [--shapes 4]`
+(long: hours for the default suite; `--dry-run` lists the posteriors and what is cached).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shapeuq.core.registry import METHODS
+from shapeuq.metrics.convergence import chain_diagnostics, unconverged_reason
+from shapeuq.metrics.reference import ReferenceCache, compare_to_reference, observation_digest, reference_key
+
+REFERENCE_METHOD = "nuts-numpyro"
+REFERENCE_PARAMS: dict[str, Any] = {"chains": 8, "warmup": 1000, "samples": 2000, "max_tree_depth": 10,
+                                    "init": "map"}
+POSTERIOR_FIELDS = ("zeta2", "prior", "sigma", "likelihood")
+DEFAULT_CACHE = Path("results") / "references"
+
+
+def posterior_of(cell: Any) -> dict[str, Any] | None:
+    """The posterior-defining parameters of a cell's method (None for a method without a latent
+    posterior): zeta2 (or "inferred"), prior, sigma, likelihood, with the method's defaults filled in."""
+    cls = METHODS.get(cell.method)
+    fields = getattr(cls.Params, "__dataclass_fields__", {})
+    if not all(f in fields for f in POSTERIOR_FIELDS) or "atlas" not in cls.needs:
+        return None
+    p = cls.make_params(cell.params)
+    return {"zeta2": "inferred" if getattr(p, "infer_noise", False) else float(p.zeta2), "prior": p.prior,
+            "sigma": p.sigma, "likelihood": p.likelihood}
+
+
+def cell_reference_key(cell: Any, observation: Any) -> tuple[str, dict[str, Any]] | None:
+    """(key, definition) of the posterior a cell samples, or None if it samples none."""
+    from shapeuq.methods.deepsdf.prior_fit import prior_digests
+    from shapeuq.runners.suite import atlas_path
+
+    post = posterior_of(cell)
+    if post is None:
+        return None
+    return reference_key(atlas_sha256=cell.atlas_sha256, prior_sha256=prior_digests(atlas_path(cell.atlas))["prior_sha256"],
+                         observation_sha256=observation_digest(observation.points, observation.surface, observation.sdf),
+                         **post)
+
+
+def reference_cells(cells: list[Any], experiment: str = "samplers", shapes: int = 4) -> list[tuple[str, dict, Any]]:
+    """(key, definition, cell) for each distinct posterior of the experiment's latent-posterior cells
+    on its first `shapes` hearts (in the suite's order)."""
+    from shapeuq.runners.cell import observe
+
+    chosen = [c for c in cells if c.experiment == experiment and posterior_of(c) is not None]
+    hearts = list(dict.fromkeys(c.shape for c in chosen))[: int(shapes)]
+    out: dict[str, tuple[str, dict, Any]] = {}
+    for cell in (c for c in chosen if c.shape in hearts):
+        key, definition = cell_reference_key(cell, observe(cell)[1])
+        out.setdefault(key, (key, definition, cell))
+    return list(out.values())
+
+
+def run_reference(cell: Any, method: str = REFERENCE_METHOD, params: dict[str, Any] | None = None,
+                  seed: int = 0) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]]:
+    """(latent draws (C, N, D), zeta^2 draws or None, info) of one long run of the cell's posterior."""
+    from shapeuq.core.types import Context
+    from shapeuq.methods.deepsdf.atlas import load_atlas
+    from shapeuq.runners.cell import observe
+
+    post = posterior_of(cell)
+    given = {k: v for k, v in post.items() if k != "zeta2"}
+    given.update({"infer_noise": True} if post["zeta2"] == "inferred" else {"zeta2": post["zeta2"]})
+    settings = {**(REFERENCE_PARAMS if params is None else params), **given}
+    cls = METHODS.get(method)
+    _, observation = observe(cell)
+    t0 = time.perf_counter()
+    rec = cls(cls.make_params(settings)).run(observation, Context(seed=int(seed), threads=1, atlas=load_atlas(cell.atlas)))
+    draws = np.asarray(rec.artifacts["latent_samples"])
+    zeta2 = rec.artifacts.get("zeta2_samples")
+    gate = chain_diagnostics(draws if zeta2 is None else
+                             np.concatenate([draws, np.asarray(zeta2)[..., None]], axis=-1))
+    gate["divergences"] = float(rec.diagnostics.get("divergences", 0))
+    reason = unconverged_reason(gate)
+    info = {"method": method, "params": settings, "seconds": round(time.perf_counter() - t0, 1), **gate,
+            "converged": not reason, "unconverged_reason": reason, "source_cell": cell.key}
+    return draws, (None if zeta2 is None else np.asarray(zeta2)), info
+
+
+def build_references(cells: list[Any], cache: ReferenceCache, *, experiment: str = "samplers", shapes: int = 4,
+                     method: str = REFERENCE_METHOD, params: dict[str, Any] | None = None, dry_run: bool = False,
+                     log=print) -> list[dict[str, Any]]:
+    """Run every missing reference of the experiment's posteriors into the cache; one summary per posterior."""
+    out = []
+    for key, definition, cell in reference_cells(cells, experiment, shapes):
+        entry = {"key": key, "shape": cell.shape, "method_label": cell.method_label, **definition}
+        if cache.has(key) or dry_run:
+            entry["status"] = "cached" if cache.has(key) else "missing"
+        else:
+            draws, zeta2, info = run_reference(cell, method, params)
+            cache.save(key, definition, draws, info, zeta2=zeta2)
+            entry["status"] = "built" if info["converged"] else f"built, unconverged: {info['unconverged_reason']}"
+        log(f"{key[:12]} {cell.shape} {cell.method_label}: {entry['status']}")
+        out.append(entry)
+    return out
+
+
+def accuracy(cell: Any, observation: Any, latent_samples: np.ndarray, cache: ReferenceCache,
+             seed: int = 0) -> dict[str, Any] | None:
+    """The cell's draws against its cached reference (`compare_to_reference`), or None without one.
+    An unconverged reference is refused: it cannot tell a right row from a wrong one."""
+    found = cell_reference_key(cell, observation)
+    if found is None:
+        return None
+    loaded = cache.load(*found)
+    if loaded is None:
+        return None
+    ref, info = loaded
+    if not info.get("converged"):
+        raise ValueError(f"the reference run {found[0][:12]} is unconverged ({info.get('unconverged_reason')}); "
+                         "rebuild it longer before scoring against it")
+    return compare_to_reference(ref, latent_samples, seed=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Build (or list, with --dry-run) the reference posteriors of a suite's experiment."""
+    from shapeuq.runners.discovery import discover
+    from shapeuq.runners.suite import load_suite
+
+    ap = argparse.ArgumentParser(prog="reference_runs", description=main.__doc__)
+    ap.add_argument("suite", help="suite name or TOML path")
+    ap.add_argument("--experiment", default="samplers")
+    ap.add_argument("--shapes", type=int, default=4, help="hearts (the experiment's first n)")
+    ap.add_argument("--cache", default=str(DEFAULT_CACHE), help="folder of the reference draws")
+    ap.add_argument("--dry-run", action="store_true", help="list the posteriors and what is cached, run nothing")
+    args = ap.parse_args(argv)
+    discover()
+    suite = load_suite(args.suite)
+    build_references(suite.cells, ReferenceCache(args.cache), experiment=args.experiment, shapes=args.shapes,
+                     dry_run=args.dry_run)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

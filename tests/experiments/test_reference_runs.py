@@ -1,0 +1,82 @@
+"""Reference runs of a suite's posteriors on the tiny atlas: one per distinct posterior, cached by key."""
+
+import numpy as np
+import pytest
+
+SUITE = '''name = "refs-tiny"
+description = "reference-run machinery on the tiny atlas"
+seed = 0
+atlas = "tiny"
+
+[defaults]
+timeout_s = 600
+repetitions = 1
+dataset = "synthetic"
+shapes = ["test-0", "test-1"]
+
+[experiments.samplers]
+
+[[experiments.samplers.methods]]
+method = "laplace"
+params = { n_maps = 2, map_steps = 20, samples = 40, n_predictive = 8, prior = "data", likelihood = "sum" }
+
+[[experiments.samplers.methods]]
+method = "nuts-numpyro"
+label = "nuts (mean likelihood)"
+params = { chains = 2, warmup = 10, samples = 10, n_predictive = 8, prior = "data", likelihood = "mean" }
+
+[[experiments.samplers.methods]]
+method = "spsr"
+params = { grid = 16 }
+
+[[experiments.samplers.scenarios]]
+scenario = "surface_points"
+params = { n = 60, normals = "oracle" }
+'''
+
+# a cheap stand-in for the long NUTS run: the machinery (keys, cache, gate) is what is tested
+CHEAP = {"n_maps": 2, "map_steps": 20, "samples": 60}
+
+
+@pytest.fixture(scope="module")
+def suite_cells(tmp_path_factory):
+    from shapeuq.runners.discovery import discover
+    from shapeuq.runners.suite import load_suite
+
+    discover()
+    path = tmp_path_factory.mktemp("refs") / "refs.toml"
+    path.write_text(SUITE)
+    return load_suite(str(path)).cells
+
+
+def test_one_reference_per_distinct_posterior(suite_cells):
+    from shapeuq.experiments.reference_runs import posterior_of, reference_cells
+
+    assert posterior_of(next(c for c in suite_cells if c.method == "spsr")) is None
+    picked = reference_cells(suite_cells, "samplers", shapes=1)
+    # laplace (sum) and nuts (mean) on test-0: two posteriors; spsr samples none
+    assert sorted(d["likelihood"] for _, d, _ in picked) == ["mean", "sum"]
+    assert {c.shape for _, _, c in picked} == {"test-0"}
+    assert all(d["zeta2"] == 1.0 and d["prior"] == "data" for _, d, _ in picked)
+    both = reference_cells(suite_cells, "samplers", shapes=2)
+    assert len(both) == 4 and len({k for k, _, _ in both}) == 4  # another heart: another observation
+
+
+def test_build_caches_and_gates_references(suite_cells, tmp_path):
+    from shapeuq.experiments.reference_runs import accuracy, build_references, reference_cells
+    from shapeuq.metrics.reference import ReferenceCache
+    from shapeuq.runners.cell import observe
+
+    cache = ReferenceCache(tmp_path / "refs")
+    dry = build_references(suite_cells, cache, shapes=1, dry_run=True, log=lambda m: None)
+    assert [e["status"] for e in dry] == ["missing", "missing"]
+    built = build_references(suite_cells, cache, shapes=1, method="laplace", params=CHEAP, log=lambda m: None)
+    # i.i.d. draws in one chain cannot pass the gate (no R-hat): stored, marked unconverged
+    assert all(e["status"].startswith("built, unconverged: R-hat unavailable") for e in built)
+    again = build_references(suite_cells, cache, shapes=1, method="laplace", params=CHEAP, log=lambda m: None)
+    assert [e["status"] for e in again] == ["cached", "cached"]
+    key, definition, cell = reference_cells(suite_cells, "samplers", shapes=1)[0]
+    draws, info = cache.load(key, definition)
+    assert draws.shape == (1, 60, 16) and info["converged"] is False and info["params"]["likelihood"] == definition["likelihood"]
+    with pytest.raises(ValueError, match="unconverged"):
+        accuracy(cell, observe(cell)[1], np.asarray(draws)[0], cache)
