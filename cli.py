@@ -139,7 +139,7 @@ def cmd_status(args: argparse.Namespace) -> int:
                              f"it holds {', '.join(store.suites()) or 'no suite yet'}")
         if args.failed:
             bad = [r for suite in suites for r in store.rows(suite=suite) if r["status"] != Status.OK]
-            order = {s: i for i, s in enumerate((Status.FAILED, Status.TIMEOUT, Status.SKIPPED))}
+            order = {s: i for i, s in enumerate((Status.FAILED, Status.TIMEOUT, Status.UNSCORED, Status.SKIPPED))}
             bad.sort(key=lambda r: order[r["status"]])
             print(f"{'key':<12} {'status':<8} {'experiment':<14} {'method':<28} {'shape':<10} {'scenario':<36} reason")
             for r in bad:

@@ -27,15 +27,14 @@ class EmptyMeshError(ValueError):
     """A reconstruction produced no surface (e.g. an empty level set)."""
 
 
-def check_mesh(vertices: np.ndarray, faces: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a triangle mesh as float64 (V, 3) / int64 (F, 3); raise EmptyMeshError if empty."""
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, what: str,
+               hint: str = "check how the mesh was built") -> tuple[np.ndarray, np.ndarray]:
+    """Validate a triangle mesh as float64 (V, 3) / int64 (F, 3); raise EmptyMeshError if empty
+    (the message ends with `hint`: what to check)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     if v.size == 0 or f.size == 0:
-        raise EmptyMeshError(
-            f"{what} is empty ({len(v)} vertices, {len(f)} faces): the zero level set was not found; "
-            "check the reconstruction (e.g. a latent far from the atlas) or raise the mesh resolution"
-        )
+        raise EmptyMeshError(f"{what} is empty ({len(v)} vertices, {len(f)} faces); {hint}")
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
         raise ValueError(f"{what}: expected vertices (V, 3) and faces (F, 3), got {v.shape} and {f.shape}")
     if f.min() < 0 or f.max() >= len(v):
@@ -134,14 +133,18 @@ def surface_distances(mesh_a: tuple[np.ndarray, np.ndarray], mesh_b: tuple[np.nd
 
 
 def reconstruction_mesh(reconstruction, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """The reconstruction's mean/MAP mesh of one surface, with a clear error when it is empty."""
+    """The reconstruction's mean/MAP mesh of one surface, with a clear error when it is empty: the
+    reconstruction's own reason when its mesher raised one, else which reconstruction gave no faces."""
+    what = type(reconstruction).__name__
     try:
         v, f = reconstruction.mesh(surface, resolution)
     except (ValueError, RuntimeError) as exc:
         if isinstance(exc, ObservationError):
             raise
-        raise EmptyMeshError(f"could not extract the reconstruction's {SURFACES[surface]} mesh: {exc}") from exc
-    return check_mesh(v, f, f"reconstruction mesh of {SURFACES[surface]}")
+        raise EmptyMeshError(f"could not extract the reconstruction's {SURFACES[surface]} mesh ({what}): {exc}") from exc
+    return check_mesh(v, f, f"the reconstruction's {SURFACES[surface]} mesh ({what})",
+                      hint="its mesher found no surface there (a level set outside the mesh grid or none at "
+                           "all, or too few points for a surface fit); a finer mesh resolution may find it")
 
 
 def _geometry_columns() -> list[MetricSpec]:
@@ -151,6 +154,8 @@ def _geometry_columns() -> list[MetricSpec]:
         MetricSpec("hd95_mm", "mm", "lower", "HD95 (max of directed 95th percentiles), mean over covered surfaces"),
         MetricSpec("abs_sdf_nodes_mm", "mm", "lower",
                    "mean |true SDF| at the reconstruction mesh's nodes, pooled over covered surfaces"),
+        MetricSpec("surfaces_unmeshed", "", "lower",
+                   "covered surfaces whose reconstruction gave no mesh (left out of the means above)"),
     ]
     for s in SURFACES:
         cols += [
@@ -164,18 +169,26 @@ def _geometry_columns() -> list[MetricSpec]:
 @metric("geometry", columns=_geometry_columns())
 def geometry(shape, observation, reconstruction, *, n_points: int = DEFAULT_N_POINTS,
              resolution: int | None = None, seed: int = 0) -> dict[str, float]:
-    """CD/HD/HD95 per covered surface and their mean over covered surfaces, plus |SDF| at nodes.
+    """CD/HD/HD95 per covered surface and their mean over the meshed ones, |SDF| at the nodes, and
+    the number of covered surfaces whose mesh came out empty (`surfaces_unmeshed`).
 
-    Uncovered surfaces get no columns. `resolution` is passed to `reconstruction.mesh`.
+    Uncovered surfaces get no columns; a covered surface without a mesh gets none either but is
+    counted, so a row can tell a cell scored on three surfaces from one scored on four. With no
+    surface meshed at all it raises EmptyMeshError naming each surface's reason. `resolution` is
+    passed to `reconstruction.mesh`.
     """
     del observation  # geometry compares against the ground truth only
     if not reconstruction.covers:
         raise ObservationError("the reconstruction covers no surface: geometry is not applicable")
     out: dict[str, float] = {}
-    cds, hds, hd95s, node_err = [], [], [], []
+    cds, hds, hd95s, node_err, unmeshed = [], [], [], [], {}
     for s in reconstruction.covers:
         name = SURFACES[s]
-        rec = reconstruction_mesh(reconstruction, s, resolution)
+        try:
+            rec = reconstruction_mesh(reconstruction, s, resolution)
+        except EmptyMeshError as exc:
+            unmeshed[name] = str(exc)
+            continue
         gt = shape.mesh(s)
         dist = surface_distances(rec, gt, n_points=n_points, seed=seed + s)
         out[f"cd_{name}_mm"], out[f"hd_{name}_mm"], out[f"hd95_{name}_mm"] = dist.cd, dist.hd, dist.hd95
@@ -186,8 +199,11 @@ def geometry(shape, observation, reconstruction, *, n_points: int = DEFAULT_N_PO
         truth = (reconstruction.memo(("truth_at_mesh_nodes", id(shape), s, resolution), lambda: shape.sdf(nodes, s))
                  if hasattr(reconstruction, "memo") else shape.sdf(nodes, s))
         node_err.append(np.abs(truth))
+    if not cds:
+        raise EmptyMeshError("; ".join(unmeshed.values()))
     out["cd_mm"] = float(np.mean(cds))
     out["hd_mm"] = float(np.mean(hds))
     out["hd95_mm"] = float(np.mean(hd95s))
     out["abs_sdf_nodes_mm"] = float(np.mean(np.concatenate(node_err)))
+    out["surfaces_unmeshed"] = float(len(unmeshed))
     return out

@@ -108,7 +108,12 @@ def prepare(cell: Cell) -> None:
 
 class Refused(ValueError):
     """The method refused the cell before any work (ObservationError or MethodUnavailable, named in
-    the message): the cell is `skipped` with this reason."""
+    the message): the cell is `skipped` with this reason. `observation`: the method's check refused
+    the observation itself, so the same cell is refused again (a resume keeps the skip)."""
+
+    def __init__(self, message: str, observation: bool = False):
+        super().__init__(message)
+        self.observation = observation
 
 
 @dataclass
@@ -166,7 +171,7 @@ def fit(method: Method, observation: Observation, context: Context) -> tuple[Rec
         with timing.phase("fit"):
             reconstruction = method.run(observation, context)
     except (ObservationError, MethodUnavailable) as exc:
-        raise Refused(f"{type(exc).__name__}: {exc}") from None
+        raise Refused(f"{type(exc).__name__}: {exc}", observation=isinstance(exc, ObservationError)) from None
     return reconstruction, time.perf_counter() - t0
 
 
@@ -198,6 +203,13 @@ def score(cell: Cell, shape: Any, observation: Observation, reconstruction: Reco
                                  f"of method {cell.method!r})")
             scores.metrics[col] = val
     return scores
+
+
+def unscored_reason(scores: Scores) -> str:
+    """Why a fitted cell has no score: each metric function's cause, or that none applies."""
+    if not scores.errors:
+        return "no metric function applies to this reconstruction (each found its surfaces not covered)"
+    return "no metric scored the reconstruction: " + "; ".join(f"{n}: {m}" for n, m in sorted(scores.errors.items()))
 
 
 def assemble(cell: Cell, reconstruction: Reconstruction, scores: Scores,
@@ -245,8 +257,12 @@ def run_cell(cell: Cell, import_s: float = 0.0) -> CellResult:
         extra = {"metrics_s": time.perf_counter() - t0, **clock.diagnostics()}
         result.diagnostics, result.artifacts = assemble(cell, reconstruction, scores, extra)
         result.status, result.metrics, result.runtime_s = Status.OK, scores.metrics, runtime
+        if cell.metrics and not scores.metrics:
+            result.status, result.error = Status.UNSCORED, unscored_reason(scores)
     except Refused as exc:
         result.status, result.error = Status.SKIPPED, str(exc)
+        if exc.observation:
+            result.diagnostics = {"refusal": "observation"}
     except (Exception, SystemExit):  # noqa: BLE001 - a failing cell is recorded, the run goes on (sys.exit in a method too)
         result.status, result.error = Status.FAILED, traceback.format_exc(limit=30)
     finally:

@@ -484,11 +484,12 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
 
 
 def _to_run(cells: list[Cell], store: Store, suite: str, current: dict[str, dict[str, str]]) -> list[Cell]:
-    """The cells without a current `ok` row: none yet, scored by metric code that has changed
-    since, or with missing or truncated array files (each reason logged with its count). A reused
+    """The cells without a current settled row (`ok`, `unscored`, or `skipped` by the method's own
+    refusal of the observation: `core.status.settled`): none yet, scored by metric code that has
+    changed since, or with missing or truncated array files (each reason logged with its count). A reused
     row that recorded no metric fingerprints (a store of an older version) is taken as scored by
     the current code, and their fingerprints are added to it, so that later changes are seen."""
-    recorded = store.versions(Status.OK)
+    recorded = store.settled_versions()
     damaged = store.damaged(suite=suite)
     stale: Counter[str] = Counter()
     out = []

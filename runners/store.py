@@ -36,7 +36,7 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-from shapeuq.core.status import Status
+from shapeuq.core.status import Status, settled
 from shapeuq.runners.result import CellResult
 
 DB_NAME = "results.sqlite"
@@ -236,7 +236,17 @@ class Store:
         return db
 
     def _migrate(self) -> None:
-        """Add the columns of newer versions to a store written by an older one."""
+        """Add the columns and statuses of newer versions to a store written by an older one."""
+        (sql,) = self.db.execute("SELECT sql FROM sqlite_master WHERE type = 'table' AND name = 'cells'").fetchone()
+        if any(repr(s.value) not in sql for s in Status):  # the status CHECK predates a status: rebuild the table
+            cols = ", ".join(r[1] for r in self.db.execute("PRAGMA table_info(cells)"))
+            with self.db:
+                self.db.execute("BEGIN IMMEDIATE")
+                self.db.execute("ALTER TABLE cells RENAME TO cells_before_migration")
+                self.db.execute(SCHEMA.split(";")[0])
+                self.db.execute(f"INSERT INTO cells ({cols}) SELECT {cols} FROM cells_before_migration")
+                self.db.execute("DROP TABLE cells_before_migration")
+                self.db.execute(SCHEMA.split(";")[1])
         for table, column, decl in (("cells", "definition", "TEXT NOT NULL DEFAULT '{}'"),
                                     ("cells", "log", "TEXT"), ("suite_cells", "slot", "TEXT")):
             have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
@@ -494,6 +504,13 @@ class Store:
                 (held,) = self.db.execute("SELECT versions FROM cells WHERE key = ?", (key,)).fetchone()
                 merged = {**extra, **json.loads(held)}
                 self.db.execute("UPDATE cells SET versions = ? WHERE key = ?", (json.dumps(merged, sort_keys=True), key))
+
+    def settled_versions(self) -> dict[str, dict[str, str]]:
+        """key -> the code versions of every cell a resume keeps (`core.status.settled`)."""
+        cur = self.db.execute("SELECT key, status, versions, CASE WHEN status = 'skipped' THEN diagnostics END "
+                              "FROM cells")
+        return {key: json.loads(versions) for key, status, versions, diag in cur
+                if settled(status, json.loads(diag) if diag else None)}
 
     def versions(self, status: Status = Status.OK) -> dict[str, dict[str, str]]:
         """key -> the code versions recorded with each cell of `status` (method, packages, metric code)."""

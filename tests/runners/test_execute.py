@@ -47,7 +47,7 @@ def test_every_fault_gets_its_status(fault_run):
     assert len(rows) == len(cells) == 24
     for row in rows:
         assert row["status"] == EXPECTED[row["method_label"]], (row["method_label"], row["error"])
-    assert counts == {"ok": 8, "failed": 10, "timeout": 2, "skipped": 4}
+    assert counts == {"ok": 8, "failed": 10, "timeout": 2, "skipped": 4, "unscored": 0}
     by = {r["method_label"]: r for r in rows}
     assert "RuntimeError: toy-raise always fails" in by["toy-raise"]["error"] and "Traceback" in by["toy-raise"]["error"]
     assert "died with SIGABRT" in by["toy-abort"]["error"]
@@ -75,7 +75,7 @@ def test_rerun_computes_nothing_and_fresh_is_deterministic(fault_run):
     ok_cells = [c for c in cells if EXPECTED[c.method_label] == "ok"]
     with Store(root) as store:
         assert run_plan(ok_cells, store, suite="toy", jobs=2, quiet=True) == \
-            {"ok": 0, "failed": 0, "timeout": 0, "skipped": 0}
+            {"ok": 0, "failed": 0, "timeout": 0, "skipped": 0, "unscored": 0}
         again = run_plan(ok_cells, store, suite="toy", jobs=1, quiet=True, fresh=True)
         assert again["ok"] == len(ok_cells)
         fresh_rows = store.rows(suite="toy")
@@ -108,7 +108,7 @@ def test_dask_two_workers_gives_the_same_rows_as_local(fault_run, tmp_path):
     with Store(tmp_path) as store:
         counts = run_plan(subset, store, suite="toy", executor="dask", jobs=2, quiet=True)
         dask_rows = store.rows(suite="toy")
-    assert counts == {"ok": 6, "failed": 6, "timeout": 2, "skipped": 0}
+    assert counts == {"ok": 6, "failed": 6, "timeout": 2, "skipped": 0, "unscored": 0}
     local = comparable(r for r in local_rows if r["method_label"] in keep)
     assert comparable(dask_rows) == local
 

@@ -92,7 +92,7 @@ def test_each_fault_has_its_status_reason_and_attempts(fault_rows):
             assert reason in row["error"], (label, row["error"])
         assert attempts(root / f"{label}.log") == n, label  # a dead worker's cell runs twice, nothing else
         assert ("retried" in row["diagnostics"]) == (n == 2), label
-    assert counts == {"ok": 2, "failed": 7, "timeout": 1, "skipped": 0}
+    assert counts == {"ok": 2, "failed": 7, "timeout": 1, "skipped": 0, "unscored": 0}
     assert "retried" not in rows["hang"]["error"]
 
 
@@ -160,7 +160,7 @@ def test_dask_retries_a_dead_workers_cell_and_recycles(faults, tmp_path):
         counts = run_plan(cells, store, suite="toyrun", executor="dask", jobs=1, quiet=True, max_maps=1)
         rows = store.rows(suite="toyrun")
         check_unique(store, cells)
-    assert counts == {"ok": 4, "failed": 2, "timeout": 0, "skipped": 0}
+    assert counts == {"ok": 4, "failed": 2, "timeout": 0, "skipped": 0, "unscored": 0}
     assert attempts(log) == 4 and attempts(tmp_path / "once.log") == 3  # once: the first attempt only
     for r in rows:
         if r["method_label"] == "segv":

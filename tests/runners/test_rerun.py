@@ -25,7 +25,7 @@ def test_changed_definition_recomputes_unchanged_reuses(discovered, tmp_path, mo
     assert run(root, path)[0] == 0  # nothing changed: both cells reused
     monkeypatch.setitem(EXPERIMENTS.get("toy").metric_options, "toy-error", {"scale": 4.0})
     computed, counts, new = run(root, path)
-    assert computed == 2 and counts == {"ok": 2, "failed": 0, "timeout": 0, "skipped": 0}
+    assert computed == 2 and counts == {"ok": 2, "failed": 0, "timeout": 0, "skipped": 0, "unscored": 0}
     assert [r["metrics"]["toy_abs"] for r in new] == pytest.approx([2 * r["metrics"]["toy_abs"] for r in rows])
     monkeypatch.setattr(METHODS.get("toy-mean"), "version", "2")
     computed, counts, _ = run(root, path)

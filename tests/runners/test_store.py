@@ -42,7 +42,7 @@ def test_round_trip_and_arrays(tmp_path, cells):
         back = store.load_array(digest)
         assert back.dtype == np.float32 and np.array_equal(back, samples)
         assert rows[1]["error"] == "Traceback: boom"
-        assert store.counts("toy") == {"toy": {"ok": 1, "failed": 1, "timeout": 0, "skipped": 0}}
+        assert store.counts("toy") == {"toy": {"ok": 1, "failed": 1, "timeout": 0, "skipped": 0, "unscored": 0}}
         assert store.planned("toy") == 3
         assert store.columns()[0]["unit"] == "mm"
 
@@ -129,11 +129,11 @@ def test_superseded_rows_leave_status_and_export(tmp_path, cells):
         new = _bumped(two)  # a method version bump: same slots, new keys
         store.plan("toy", new[:1], [])  # e.g. `--methods` ran one of them first
         assert store.planned("toy") == 2
-        assert store.counts("toy") == {"toy": {"ok": 1, "failed": 0, "timeout": 0, "skipped": 0}}
+        assert store.counts("toy") == {"toy": {"ok": 1, "failed": 0, "timeout": 0, "skipped": 0, "unscored": 0}}
         store.write(new[0], result(new[0].key))
         store.plan("toy", new, [])
         store.write(new[1], result(new[1].key, "failed", metrics={}))
-        assert store.counts("toy") == {"toy": {"ok": 1, "failed": 1, "timeout": 0, "skipped": 0}}
+        assert store.counts("toy") == {"toy": {"ok": 1, "failed": 1, "timeout": 0, "skipped": 0, "unscored": 0}}
         assert [r["key"] for r in store.rows(suite="toy")] == [c.key for c in new]  # plan order kept
         assert {r["key"] for r in store.rows()} == {c.key for c in new}
         assert set(store.statuses()) == {c.key for c in two + new}  # history stays, reusable by key
