@@ -23,7 +23,7 @@ from shapeuq.core.registry import METHODS
 from shapeuq.metrics.convergence import chain_diagnostics, unconverged_reason
 from shapeuq.metrics.reference import ReferenceCache, compare_to_reference, observation_digest, reference_key
 
-REFERENCE_METHOD = "nuts-numpyro"
+REFERENCE_METHOD = "nuts-numpyro-dense"  # a dense mass matrix adapted in warm-up, chains started at MAPs
 REFERENCE_PARAMS: dict[str, Any] = {"chains": 8, "warmup": 1000, "samples": 2000, "max_tree_depth": 10,
                                     "init": "map"}
 POSTERIOR_FIELDS = ("zeta2", "prior", "sigma", "likelihood")
