@@ -53,7 +53,8 @@ def hierarchical_bootstrap(values: Sequence[float], groups: Sequence[Hashable], 
     many of its repetitions, with replacement; the statistic is the mean of the drawn hearts'
     means. The interval's half-widths are scaled by sqrt(n / (n - 1)) for n hearts, the usual
     small-sample correction of the percentile bootstrap's variance (whose resampled mean has
-    variance (n - 1)/n s^2/n). One heart: the repetitions are the units. One value: no interval.
+    variance (n - 1)/n s^2/n), and kept within the range of the heart means (so that a rate stays in
+    [0, 1]). One heart: the repetitions are the units. One value: no interval.
     """
     parts = _grouped(values, groups)
     if len(parts) == 1:  # one heart: its repetitions are all there is to resample
@@ -76,8 +77,9 @@ def hierarchical_bootstrap(values: Sequence[float], groups: Sequence[Hashable], 
     means = (np.where(valid, drawn, 0.0).sum(axis=2) / sizes[hearts]).mean(axis=1)
     lo, hi = np.quantile(means, [alpha / 2, 1 - alpha / 2])
     scale = np.sqrt(n / (n - 1))
-    return Interval(estimate, float(estimate - scale * (estimate - lo)), float(estimate + scale * (hi - estimate)),
-                    n, cells)
+    heart_means = [p.mean() for p in parts]  # the widened interval stays within their range (e.g. a rate in [0, 1])
+    return Interval(estimate, float(max(estimate - scale * (estimate - lo), min(heart_means))),
+                    float(min(estimate + scale * (hi - estimate), max(heart_means))), n, cells)
 
 
 def paired(reference: Mapping[tuple, float], other: Mapping[tuple, float]) -> tuple[np.ndarray, np.ndarray, list]:
