@@ -1,7 +1,7 @@
 """The `shapeuq` command line: list, run, estimate, status, export, publish, show, and the commands
 its layers own (train-atlas, build-cohort, fit-misfit).
 
-The top of the import graph: it imports the runners and the leaderboard, and nothing imports it
+The top of the import graph: it imports the runners and the publisher, and nothing imports it
 (`tests/core/test_layers.py`). `python -m shapeuq.cli ARGS` is the same as `shapeuq ARGS`.
 
 Every command accepts `--plugin MODULE` (repeatable) to import extra methods, datasets,
@@ -16,11 +16,13 @@ import json
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from shapeuq.core.registry import RegistryError
 from shapeuq.core.status import Status
 
 DEFAULT_RESULTS = "results"
+CHECKOUT = Path(__file__).resolve().parent  # the repository root is the package (`publish --into-repo`)
 LIST_KINDS = ("methods", "datasets", "scenarios", "metrics", "experiments", "suites")
 # Commands that live with their layer: name -> (module, help); `shapeuq NAME ARGS` calls module.main(ARGS).
 EXTERNAL_COMMANDS = {
@@ -261,6 +263,9 @@ def cmd_publish(args: argparse.Namespace) -> int:
 
     if args.plugin:  # a plugin experiment's presentation (layout, figures, findings) is registered by its module
         _discover(args)
+    if args.into_repo and args.out:
+        raise ValueError("publish: --into-repo writes the checkout's leaderboard/ and README; leave out --out")
+    args.out = str(CHECKOUT / "leaderboard") if args.into_repo else args.out or str(Path(args.results) / "leaderboard")
     readme = None if args.no_readme else (Path(args.readme) if args.readme else default_readme(args.out))
     extra = {}
     if args.surface_maps and not args.no_figures:
@@ -396,24 +401,28 @@ def package_version() -> str:
         return "(not installed; run `pip install -e .`)"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _shared_options() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]:
+    """The parent parsers of the commands: --plugin (every command) and --results (those that read a store)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--plugin", action="append", metavar="MODULE",
-                        help="import MODULE to register extra methods/datasets/scenarios/metrics (repeatable)")
+                        help="import MODULE to register extra methods/datasets/scenarios/metrics/experiments "
+                             "(repeatable)")
     results = argparse.ArgumentParser(add_help=False)
     results.add_argument("--results", default=DEFAULT_RESULTS, metavar="DIR",
                          help=f"results directory holding results.sqlite (default: {DEFAULT_RESULTS}/)")
+    return common, results
 
-    parser = argparse.ArgumentParser(prog="shapeuq", description="Benchmark suite for uncertainty "
-                                     "quantification in cardiac shape reconstruction.")
-    parser.add_argument("--version", action="version", version=f"shapeuq {package_version()}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+def _list_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq list` and its options."""
     p = sub.add_parser("list", parents=[common], help="list registered methods, datasets, ... or suites",
                        description="List what is registered (unavailable methods with the reason).")
     p.add_argument("kind", nargs="?", default="methods", choices=LIST_KINDS)
     p.set_defaults(func=cmd_list)
 
+
+def _run_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq run` and its options."""
     p = sub.add_parser("run", parents=[common, results], help="run a suite (resumes; skips cells already ok)",
                        description="Run the cells of a suite that are not yet ok in the results store.")
     p.add_argument("suite", help="suite name (suites/NAME.toml) or path to a .toml file")
@@ -426,6 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
+
+def _estimate_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq estimate` and its options."""
     p = sub.add_parser("estimate", parents=[common], help="estimate a suite's cost from measured cell times",
                        description="Estimate the core-hours and wall time of a suite from the per-cell "
                                    "(per-phase) times measured in a results store.")
@@ -437,6 +449,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", metavar="EXPERIMENT[,...]", help="estimate only these experiments")
     p.set_defaults(func=cmd_estimate)
 
+
+def _status_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq status` and its options."""
     p = sub.add_parser("status", parents=[common, results], help="cell counts per experiment and status",
                        description="Cell counts per suite, experiment and status; with --failed, one line per "
                                    "cell that is not ok (key, status, experiment, method, shape, scenario, reason).")
@@ -446,6 +461,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "`shapeuq show cell KEY` prints one in full")
     p.set_defaults(func=cmd_status)
 
+
+def _export_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq export` and its options."""
     p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
                        description="Export one row per cell: key, experiment, method, shape, scenario, "
                                    "repetition, status, runtime_s, param.NAME (method parameters), scenario.NAME "
@@ -455,15 +473,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", help="only this suite")
     p.set_defaults(func=cmd_export)
 
+
+def _publish_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq publish` and its options."""
     p = sub.add_parser("publish", parents=[common, results], help="write the leaderboard tables",
                        description="Write a Markdown table and a CSV per experiment with a provenance header, "
                                    "figures, DIR/README.md, the self-contained DIR/index.html, and the findings "
                                    "block of the README beside DIR.")
     p.add_argument("--suite", help="suite to publish (default: the last one run)")
-    p.add_argument("--out", default="leaderboard", metavar="DIR", help="output folder (default: leaderboard/)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: RESULTS/leaderboard, beside the store)")
+    p.add_argument("--into-repo", action="store_true",
+                   help="the maintainer's step (`make publish`): rewrite the checkout's committed leaderboard/ "
+                        "and the findings block of its README.md")
     p.add_argument("--readme", metavar="FILE",
                    help="rewrite the findings block (between the findings:begin/end markers) of FILE; default: the "
-                        "README.md beside DIR when it has the markers (the repository's for --out leaderboard)")
+                        "README.md beside DIR when it has the markers (the checkout's with --into-repo)")
     p.add_argument("--no-readme", action="store_true", help="leave every README outside DIR as it is")
     p.add_argument("--no-surface-maps", dest="surface_maps", action="store_false",
                    help="skip the surface uncertainty maps (samplers, baselines: each method's mean surfaces "
@@ -472,6 +496,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="tables, pages and findings only (fast)")
     p.set_defaults(func=cmd_publish)
 
+
+def _show_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
+    """`shapeuq show` and its options."""
     p = sub.add_parser("show", parents=[common, results], help="render a heart to a PNG, or report one cell",
                        description="show shape ID: render the four surfaces of a heart (a 3D view, a long-axis and "
                                    "a short-axis cut), optionally with the points of an observation scenario. "
@@ -505,6 +532,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="observation seed")
     p.set_defaults(func=cmd_show)
 
+
+COMMAND_PARSERS = (_list_parser, _run_parser, _estimate_parser, _status_parser, _export_parser, _publish_parser, _show_parser)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `shapeuq` parser: one sub-parser per command (COMMAND_PARSERS), and the commands the layers own
+    (EXTERNAL_COMMANDS, parsed by their own `main`)."""
+    common, results = _shared_options()
+    parser = argparse.ArgumentParser(prog="shapeuq", description="Benchmark suite for uncertainty "
+                                     "quantification in cardiac shape reconstruction.")
+    parser.add_argument("--version", action="version", version=f"shapeuq {package_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in COMMAND_PARSERS:
+        add(sub, common, results)
     for name, (module, help_) in EXTERNAL_COMMANDS.items():
         sub.add_parser(name, help=help_, add_help=False)
     return parser

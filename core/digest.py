@@ -26,3 +26,17 @@ def file_sha256(path: str | os.PathLike) -> str:
                 h.update(block)
         _DIGESTS[ident] = h.hexdigest()
     return _DIGESTS[ident]
+
+
+def code_digest(root: str | os.PathLike, parts: tuple[str, ...]) -> str:
+    """Hex sha256 over the Python sources of `parts` (files or folders, relative to `root`): each file's
+    relative path and bytes, in sorted order. A generated file records the digest of the code that
+    wrote it, so that a test can tell when that code has changed since (`tests/leaderboard/test_fresh.py`)."""
+    base = Path(root)
+    files = sorted({f for part in parts for f in ([base / part] if (base / part).is_file()
+                                                  else (base / part).rglob("*.py"))
+                    if "__pycache__" not in f.parts})
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.relative_to(base).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()

@@ -27,7 +27,7 @@ import numpy as np
 from shapeuq.core import salts
 from shapeuq.core.registry import dataset
 from shapeuq.core.types import SURFACES
-from shapeuq.datasets import generator
+from shapeuq.datasets import generator, stats
 from shapeuq.datasets.shape import Shape
 
 COHORT_VERSION = f"5-{generator.GENERATOR_VERSION}"
@@ -137,8 +137,6 @@ def build_shape(shape_id: str, seed: int = 0) -> Shape:
     A pathological heart is redrawn until its measured mesh meets its kind's definition
     (`stats.PATHOLOGY_DEFINITIONS`).
     """
-    from shapeuq.datasets import stats
-
     rng = np.random.default_rng(_seed_sequence(shape_id, seed))
     kind = kind_of(shape_id)
     sex, size = _sex_and_size(shape_id, seed, rng)

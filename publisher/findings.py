@@ -46,7 +46,8 @@ def findings_block(found: list, prov: dict, board_readme: Path, readme: Path) ->
     """The lines between the markers: where the verdicts come from, then one line per finding."""
     link = os.path.relpath(board_readme, readme.parent).replace(os.sep, "/")
     head = (f"The paper's claims, checked on the published leaderboard ([{link}]({link}); suite "
-            f"{prov['suite']}, {prov['cells']} cells, revision {prov['git_revision']}, {prov['date']}):")
+            f"{prov['suite']}, {prov['cells']} cells, revision {prov['git_revision']}, "
+            + (f"written by code sha256 {prov['code'][:12]}, " if prov.get("code") else "") + f"{prov['date']}):")
     return [head, ""] + [f.markdown() for f in found] if found else [
         head, "", "- no experiment of this suite makes one of the paper's checked claims."]
 

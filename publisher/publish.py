@@ -13,12 +13,12 @@ import csv
 import datetime as _dt
 import math
 import os
-import subprocess
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from shapeuq.core.digest import code_digest
 from shapeuq.core.registry import MetricSpec
 from shapeuq.core.status import Status
 from shapeuq.metrics.convergence import unconverged_reason
@@ -30,9 +30,12 @@ from shapeuq.publisher.html import Section, render_html
 from shapeuq.publisher.layout import CI_NOTE, layout_for, presentation
 from shapeuq.publisher.paired import (compare, csv_fields, paired_header, paired_note, paired_text, rank_text,
                                       summary)
+from shapeuq.runners.execute import git_revision
 from shapeuq.runners.store import Store
 
 MISSING = "—"
+ROOT = Path(__file__).resolve().parents[1]
+WRITER = ("publisher/", "experiments/")  # the code that writes the leaderboard (its digest goes on every page)
 REFERENCE_MARK = " (reference)"
 RUNTIME = {"name": "runtime_s", "unit": "s", "direction": "lower", "doc": "wall time of fit()", "function": ""}
 
@@ -164,15 +167,6 @@ def _spec(col: dict[str, Any]) -> MetricSpec:
     return MetricSpec(col["name"], col.get("unit") or "", col.get("direction") or "info", col.get("doc") or "")
 
 
-def _git_revision() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True,
-                             timeout=10, cwd=Path(__file__).resolve().parents[1])
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.TimeoutExpired):
-        return "unknown"
-
-
 def _cell_seconds(row: dict) -> float:
     try:
         t0 = _dt.datetime.fromisoformat(row["started_at"])
@@ -180,6 +174,11 @@ def _cell_seconds(row: dict) -> float:
         return max((t1 - t0).total_seconds(), 0.0)
     except (TypeError, ValueError):
         return float(row["runtime_s"] or 0.0)
+
+
+def publisher_digest() -> str:
+    """sha256 of the code that writes the leaderboard (WRITER), recorded on every page it writes."""
+    return code_digest(ROOT, WRITER)
 
 
 def provenance(store: Store, suite: str | None) -> dict[str, Any]:
@@ -207,7 +206,7 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
             atlases.add(f"{d['atlas']} (sha256 {str(d['atlas_sha256'])[:12]})")
     return {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "git_revision": _git_revision(),
+        "git_revision": git_revision(),
         "run_revisions": sorted({r["git_revision"] for r in runs if r["git_revision"]}),
         "suite": suite or "(all suites)",
         "cores": sorted({r["cores"] for r in runs if r["cores"]}) or [os.cpu_count()],
@@ -221,6 +220,7 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
         "wall_s": math.fsum(r["wall_s"] or 0.0 for r in runs),
         "cells": len(rows),
         "statuses": dict(Counter(r["status"] for r in rows)),
+        "code": publisher_digest(),
     }
 
 
@@ -239,6 +239,8 @@ def provenance_lines(prov: dict[str, Any]) -> list[str]:
         *breakdown_lines(prov),
         f"- versions: {'; '.join(f'{k} {v}' for k, v in prov['versions'].items()) or 'n/a'}",
         f"- data: {', '.join(prov.get('data') or ['n/a'])}; atlas: {', '.join(prov.get('atlases') or ['n/a'])}",
+        *([f"- written by code sha256 {prov['code'][:12]} ({', '.join(WRITER)}: the code that wrote this page)"]
+          if prov.get("code") else []),
     ]
 
 

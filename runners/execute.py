@@ -31,7 +31,7 @@ from shapeuq.core.status import Status
 from shapeuq.runners.result import CellResult, metric_versions, now, stale_metrics
 from shapeuq.runners.store import Store, StoreError
 from shapeuq.runners.suite import Cell, canonical_json
-from shapeuq.runners.worker import WorkerProcess, cpu_slots, recycle_limit
+from shapeuq.runners.worker import WorkerProcess, cpu_slots, python_path, recycle_limit
 
 log = logging.getLogger(__name__)
 OnResult = Callable[[Cell, CellResult], None]
@@ -305,8 +305,7 @@ def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs
 
 
 def _dask_worker_env() -> dict[str, str]:
-    paths = [p for p in sys.path if p and os.path.isdir(p)]
-    return {"PYTHONPATH": os.pathsep.join(dict.fromkeys(paths))}
+    return {"PYTHONPATH": python_path()}
 
 
 def git_revision(where: Path | None = None) -> str:

@@ -20,7 +20,6 @@ by `damaged()` (a rerun recomputes those cells), and a disk that fills up stops 
 from __future__ import annotations
 
 import contextlib
-import datetime as _dt
 import errno
 import fcntl
 import hashlib
@@ -37,7 +36,7 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 
 from shapeuq.core.status import Status, settled
-from shapeuq.runners.result import CellResult
+from shapeuq.runners.result import CellResult, now
 
 DB_NAME = "results.sqlite"
 LOCK_NAME = "run.lock"
@@ -69,10 +68,6 @@ CREATE TABLE IF NOT EXISTS runs (id INTEGER PRIMARY KEY AUTOINCREMENT, suite TEX
     finished_at TEXT, cores INTEGER, jobs INTEGER, executor TEXT, git_revision TEXT,
     planned INTEGER, computed INTEGER, wall_s REAL, outcome TEXT);
 """
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
 def array_hash(arr: np.ndarray) -> str:
@@ -293,7 +288,7 @@ class Store:
                             f"{path}); wait for it to finish or stop it, or give --results another "
                             "directory") from None
         os.ftruncate(fd, 0)
-        os.pwrite(fd, f"PID {os.getpid()} on {socket.gethostname()}, since {_now()}\n".encode(), 0)
+        os.pwrite(fd, f"PID {os.getpid()} on {socket.gethostname()}, since {now()}\n".encode(), 0)
         self._lock_fd, self._lock_depth = fd, 1
         self.mark_killed_runs()
 
@@ -431,7 +426,7 @@ class Store:
             if self._run is not None:  # the run's row says how far it got, should its process die
                 run_id, t0 = self._run
                 self.db.execute("UPDATE runs SET computed = COALESCE(computed, 0) + 1, wall_s = ?, "
-                                "finished_at = ? WHERE id = ?", (time.monotonic() - t0, _now(), run_id))
+                                "finished_at = ? WHERE id = ?", (time.monotonic() - t0, now(), run_id))
 
     def plan(self, suite: str, cells: Iterable[Any], columns: Iterable[tuple], *, complete: bool = False) -> None:
         """Record which cells a suite holds and the metric columns' specs (one transaction).

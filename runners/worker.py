@@ -117,9 +117,14 @@ def worker_env(cpu: int | None = None) -> dict[str, str]:
         env[CPU_ENV] = str(cpu)
     if "XLA_FLAGS" in os.environ and "xla_cpu_multi_thread_eigen" not in os.environ["XLA_FLAGS"]:
         env["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} {THREAD_ENV['XLA_FLAGS']}"
-    paths = [p for p in sys.path if p and os.path.isdir(p)]
-    env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
+    env["PYTHONPATH"] = python_path()
     return env
+
+
+def python_path() -> str:
+    """This process's sys.path as a PYTHONPATH (existing folders, in order, each once), so that a
+    child process (a worker, a Dask worker) imports the same modules, plugins included."""
+    return os.pathsep.join(dict.fromkeys(p for p in sys.path if p and os.path.isdir(p)))
 
 
 class WorkerProcess:

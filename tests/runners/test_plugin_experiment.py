@@ -36,6 +36,9 @@ def test_plugin_experiment_has_its_page_figure_and_finding(toy_board):
     assert "toy_abs: twice the mean |predicted SDF| at the points." in page
     assert (toy_board / "figures" / "toy_abs.png").stat().st_size > 1000
     assert "![toy_abs](figures/toy_abs.png)" in page
+    from shapeuq.publisher.publish import publisher_digest
+
+    assert f"written by code sha256 {publisher_digest()[:12]}" in page  # what tests/leaderboard/test_fresh.py compares
     readme = (toy_board / "README.md").read_text()
     assert "**toy** — toy errors stay below 20 mm: **agrees**. 4 cells" in readme
     assert "Toy experiment (a plugin" in (toy_board / "index.html").read_text()
