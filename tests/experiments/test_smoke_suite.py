@@ -127,4 +127,4 @@ def test_builder_reports_missing_cells(tmp_path, status):
     assert good.values["m"].mean == 0.5 and good.values["m"].n == 2 and good.n_ok == 2
     assert bad.values["m"].mean == 3.0 and bad.values["m"].n == 1 and (bad.n_ok, bad.n_cells) == (1, 2)
     assert bad.reasons and bad.reasons[0].startswith(f"1x {status}")
-    assert good.rank == 1 and bad.rank == 2
+    assert good.rank == 1 and bad.rank == 1  # no common cells: no paired test separates them, so they tie

@@ -395,8 +395,9 @@ def test_publish_ranks_per_condition_and_rewrites_the_readme_block(discovered, t
     assert "[leaderboard/README.md](leaderboard/README.md); suite toyrun, 12 cells" in text
     csv = pd.read_csv(board / "toy.csv")
     assert set(csv["scenario"]) == {"toy-points[n=6]", "toy-points[n=12]"}
-    for _, rows in csv.groupby("scenario"):  # ranks 1, 2 within each condition; the reference unranked
-        assert sorted(rows["rank"].dropna().astype(int)) == [1, 2]
+    for _, rows in csv.groupby("scenario"):  # ranked within each condition, the reference unranked; with
+        # this few hearts no paired test separates the two rows, so they share rank 1
+        assert sorted(rows["rank"].dropna().astype(int)) == [1, 1]
         assert rows[rows["label"] == "toy-truth"]["rank"].isna().all()
     assert "among the non-reference rows of the same scenario" in (board / "toy.md").read_text()
     # --no-readme leaves it alone
