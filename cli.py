@@ -414,7 +414,6 @@ def _shared_options() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]
 
 
 def _list_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq list` and its options."""
     p = sub.add_parser("list", parents=[common], help="list registered methods, datasets, ... or suites",
                        description="List what is registered (unavailable methods with the reason).")
     p.add_argument("kind", nargs="?", default="methods", choices=LIST_KINDS)
@@ -422,7 +421,6 @@ def _list_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Ar
 
 
 def _run_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq run` and its options."""
     p = sub.add_parser("run", parents=[common, results], help="run a suite (resumes; skips cells already ok)",
                        description="Run the cells of a suite that are not yet ok in the results store.")
     p.add_argument("suite", help="suite name (suites/NAME.toml) or path to a .toml file")
@@ -437,7 +435,6 @@ def _run_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Arg
 
 
 def _estimate_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq estimate` and its options."""
     p = sub.add_parser("estimate", parents=[common], help="estimate a suite's cost from measured cell times",
                        description="Estimate the core-hours and wall time of a suite from the per-cell "
                                    "(per-phase) times measured in a results store.")
@@ -451,7 +448,6 @@ def _estimate_parser(sub: Any, common: argparse.ArgumentParser, results: argpars
 
 
 def _status_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq status` and its options."""
     p = sub.add_parser("status", parents=[common, results], help="cell counts per experiment and status",
                        description="Cell counts per suite, experiment and status; with --failed, one line per "
                                    "cell that is not ok (key, status, experiment, method, shape, scenario, reason).")
@@ -463,7 +459,6 @@ def _status_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.
 
 
 def _export_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq export` and its options."""
     p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
                        description="Export one row per cell: key, experiment, method, shape, scenario, "
                                    "repetition, status, runtime_s, param.NAME (method parameters), scenario.NAME "
@@ -475,7 +470,6 @@ def _export_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.
 
 
 def _publish_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq publish` and its options."""
     p = sub.add_parser("publish", parents=[common, results], help="write the leaderboard tables",
                        description="Write a Markdown table and a CSV per experiment with a provenance header, "
                                    "figures, DIR/README.md, the self-contained DIR/index.html, and the findings "
@@ -498,7 +492,6 @@ def _publish_parser(sub: Any, common: argparse.ArgumentParser, results: argparse
 
 
 def _show_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    """`shapeuq show` and its options."""
     p = sub.add_parser("show", parents=[common, results], help="render a heart to a PNG, or report one cell",
                        description="show shape ID: render the four surfaces of a heart (a 3D view, a long-axis and "
                                    "a short-axis cut), optionally with the points of an observation scenario. "
@@ -537,8 +530,9 @@ COMMAND_PARSERS = (_list_parser, _run_parser, _estimate_parser, _status_parser, 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The `shapeuq` parser: one sub-parser per command (COMMAND_PARSERS), and the commands the layers own
-    (EXTERNAL_COMMANDS, parsed by their own `main`)."""
+    """The `shapeuq` parser: the shared options, then one sub-parser per command, each added by its own
+    `_<command>_parser` (COMMAND_PARSERS), and the commands the layers own (EXTERNAL_COMMANDS, parsed by
+    their own `main`)."""
     common, results = _shared_options()
     parser = argparse.ArgumentParser(prog="shapeuq", description="Benchmark suite for uncertainty "
                                      "quantification in cardiac shape reconstruction.")
