@@ -1,10 +1,13 @@
 # `make test` and `make bench` set up .venv themselves (only when missing or stale).
+# `make bench` runs the default suite and publishes it into results/leaderboard/ (the checkout is left
+# as it is); `make publish` is the maintainer's step that rewrites the committed leaderboard/ and the
+# findings block of README.md from the results store.
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.shapeuq-installed
 JOBS   ?= 2
 
-.PHONY: test test-slow bench benchmarks setup clean
+.PHONY: test test-slow bench publish benchmarks setup clean
 
 $(STAMP): pyproject.toml scripts/setup_venv.sh
 	@bash scripts/setup_venv.sh
@@ -21,6 +24,9 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/shapeuq run default --jobs $(JOBS)
 	$(VENV)/bin/shapeuq publish --suite default
+
+publish: $(STAMP)
+	$(VENV)/bin/shapeuq publish --suite default --into-repo
 
 # Speed and memory benchmarks (ratios measured in one run; not part of make test).
 benchmarks: $(STAMP)

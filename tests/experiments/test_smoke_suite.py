@@ -103,7 +103,7 @@ def test_html_page_in_headless_chromium(smoke_board, browser_page, tmp_path):
     assert (tmp_path / "leaderboard.png").stat().st_size > 10000
 
 
-@pytest.mark.parametrize("status", ["failed", "timeout", "skipped"])
+@pytest.mark.parametrize("status", ["failed", "timeout", "skipped", "unscored"])
 def test_builder_reports_missing_cells(tmp_path, status):
     """A row whose cells all failed/timed out/skipped shows '—' with the reason; nothing is averaged away."""
     from shapeuq.publisher.publish import build_tables

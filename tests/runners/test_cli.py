@@ -54,8 +54,8 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
     capsys.readouterr()
     assert main(["status", "--results", str(results)]) == 0
     status = capsys.readouterr().out.splitlines()
-    assert status[0].split() == ["suite", "experiment", "ok", "failed", "timeout", "skipped", "missing"]
-    assert status[1].split() == ["toyrun", "toy", "6", "2", "0", "0"]
+    assert status[0].split() == ["suite", "experiment", "ok", "failed", "timeout", "skipped", "unscored", "missing"]
+    assert status[1].split() == ["toyrun", "toy", "6", "2", "0", "0", "0"]
 
     for fmt in ("csv", "parquet"):
         out = tmp_path / f"cells.{fmt}"
@@ -140,7 +140,7 @@ def test_version_bump_and_export_refusals(discovered, tmp_path, monkeypatch, cap
     assert main(["run", str(suite), "--quiet", *args]) == 0
     assert "0 already ok, computed 2" in capsys.readouterr().err
     assert main(["status", "--results", str(results)]) == 0
-    assert capsys.readouterr().out.splitlines()[1].split() == ["toyrun", "toy", "2", "0", "0", "0"]
+    assert capsys.readouterr().out.splitlines()[1].split() == ["toyrun", "toy", "2", "0", "0", "0", "0"]
     assert main(["export", "--format", "csv", "--out", str(out), "--results", str(results)]) == 0
     assert len(pd.read_csv(out)) == 2
     from shapeuq.publisher.publish import build_tables
@@ -331,7 +331,7 @@ def test_progress_in_a_log_file_names_running_and_failed_cells(discovered, tmp_p
     assert err[1] == "8 cells to run on 2 worker(s)"
     progress = [ln for ln in err if ln.startswith("cells ")]
     assert [ln.split()[1] for ln in progress] == [f"{i}/8" for i in range(1, 9)]  # every cell for a small run
-    assert progress[-1].startswith("cells 8/8 (100%) ok=4 failed=4 timeout=0 skipped=0 remaining=0")
+    assert progress[-1].startswith("cells 8/8 (100%) ok=4 failed=4 timeout=0 skipped=0 unscored=0 remaining=0")
     assert any("running: toy/" in ln for ln in progress[:-1])
     failed = [ln for ln in err if ln.startswith("  failed: ")]
     assert len(failed) == 4 and all("toy/toy-raise/s" in ln and "toy-raise always fails" in ln for ln in failed)

@@ -14,7 +14,7 @@ CELL = SimpleNamespace(key="k1", method_version="3")
 
 
 def test_status_is_its_string_and_refuses_others():
-    assert [s.value for s in Status] == ["ok", "failed", "timeout", "skipped"]
+    assert [s.value for s in Status] == ["ok", "failed", "timeout", "skipped", "unscored"]
     assert Status("ok") is Status.OK and Status.OK == "ok" and {"ok": 1}[Status.OK] == 1
     assert f"{Status.TIMEOUT:>8}" == " timeout" and str(Status.SKIPPED) == "skipped"
     assert json.dumps({Status.OK: Status.FAILED}) == '{"ok": "failed"}'
