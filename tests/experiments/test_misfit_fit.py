@@ -13,7 +13,7 @@ from shapeuq.core.types import Context, MethodUnavailable
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
     from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
-    from shapeuq.experiments import fit_misfit as misfit
+    from shapeuq.experiments import fit_misfit
 
     root = tmp_path_factory.mktemp("misfit")
     for ext in (".safetensors", ".json"):
@@ -21,7 +21,7 @@ def fitted(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setattr(misfit, "SCENARIOS", (("surface_points", "n = 60"),))
     try:
-        rc = misfit.main(["--atlas", str(root / "tiny.safetensors"), "--methods", "laplace", "--jobs", "2",
+        rc = fit_misfit.main(["--atlas", str(root / "tiny.safetensors"), "--methods", "laplace", "--jobs", "2",
                           "--results", str(root / "results"), "--quiet"])
     finally:
         mp.undo()
