@@ -126,3 +126,10 @@ def csv_fields(row) -> list[str]:
     vals = (c.difference.estimate, c.difference.lo, c.difference.hi, c.p_wilcoxon, c.p_permutation, row.versus.p_holm)
     return ["" if not np.isfinite(v) else repr(float(v)) for v in vals]
 
+
+def units_note(table) -> str:
+    """How many hearts the intervals resample and how many cells a row holds at most."""
+    hearts = {h for r in table.rows for h in getattr(r, "per_heart", {})}
+    most = max((r.n_ok for r in table.rows), default=0)
+    return (f"Units: {len(hearts)} hearts; a row holds up to {most} ok cells (hearts x repetitions); the intervals "
+            "resample hearts, then each heart's repetitions.")

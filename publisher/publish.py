@@ -29,7 +29,7 @@ from shapeuq.publisher.findings import write_findings_block
 from shapeuq.publisher.html import Section, render_html
 from shapeuq.publisher.layout import CI_NOTE, layout_for, presentation
 from shapeuq.publisher.paired import (compare, csv_fields, paired_header, paired_note, paired_text, rank_text,
-                                      summary)
+                                      summary, units_note)
 from shapeuq.runners.execute import git_revision
 from shapeuq.runners.store import Store
 
@@ -267,7 +267,8 @@ def _cell_text(row: TableRow, col: str) -> str:
 def _headers(table: Table, columns: list[str]) -> list[str]:
     by_name = {c.name: c for c in table.columns}
     head = ["rank", "method"] + (["scenario"] if table.several_scenarios else []) + ["cells ok"]
-    return head + [by_name[c].header for c in columns] + ([paired_header(table)] if table.compare_to else []) + ["notes"]
+    paired_column = [paired_header(table)] if table.compare_to else []
+    return head + [by_name[c].header for c in columns] + paired_column + ["notes"]
 
 
 def _row_cells(table: Table, row: TableRow, columns: list[str]) -> list[str]:
@@ -300,7 +301,8 @@ def table_notes(table: Table) -> list[str]:
     gate = ([f"(k converged): MCMC cells that meet the convergence gate (R-hat <= 1.01, bulk and tail ESS >= 400, "
              f"no divergence); a row with an unconverged cell is shown and counted but not ranked "
              f"({sum(r.unconverged for r in table.rows)} such rows here)."] if any(r.n_gated for r in table.rows) else [])
-    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *gate, *([paired_note(table)] if table.compare_to else []), *table.notes]
+    return [rank + CI_NOTE + f" {MISSING} = not measured (the notes column says why).", *gate,
+            units_note(table), *([paired_note(table)] if table.compare_to else []), *table.notes]
 
 
 def render_markdown(table: Table, prov: dict[str, Any], figures: list[Path] = ()) -> str:
@@ -333,7 +335,8 @@ def write_csv(table: Table, path: Path) -> None:
                 s = row.values[n]
                 vals += ["" if not math.isfinite(v) else repr(v) for v in (s.mean, s.lo, s.hi)]
             writer.writerow([row.label, row.method, row.scenario, int(row.reference), row.rank or "", row.n_ok,
-                             row.n_cells, row.n_converged if row.n_gated else ""] + vals + csv_fields(row) + ["; ".join(row.reasons)])
+                             row.n_cells, row.n_converged if row.n_gated else ""] + vals + csv_fields(row)
+                            + ["; ".join(row.reasons)])
 
 
 def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
