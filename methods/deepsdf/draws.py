@@ -1,7 +1,8 @@
 """Hearts drawn from an atlas itself: the well-specified control.
 
-Dataset `atlas-<name>` (one per shipped atlas): shape `draw-i` is the atlas's own shape at a latent
-code z* drawn from its data prior N(mu, Sigma) with a seed of its id. The ground truth is the atlas
+Dataset `atlas-<name>` (one per shipped atlas): shape `draw-i` (i < N_DRAWS; split "test" holds the
+first TEST_DRAWS, "all" every one) is the atlas's own shape at a latent code z* drawn from its data
+prior N(mu, Sigma) with a seed of its id. The ground truth is the atlas
 function itself, S(x, z*) (`AtlasShape.sdf`), so a sampler run on observations of it (the
 `implicit_points` scenario: s_k = S(x_k, z*) + N(0, sigma^2)) meets the model it assumes, and any
 miscalibration it shows is inference error, not model misfit.
@@ -26,7 +27,8 @@ from shapeuq.core.registry import DATASETS
 from shapeuq.core.types import SURFACES, surface_index
 from shapeuq.datasets.shape import Shape
 
-N_DRAWS = 24
+N_DRAWS = 128  # split "all": enough replicates for a control with power (>= 100)
+TEST_DRAWS = 24  # split "test": the first ones
 MESH_RESOLUTION = 96
 SBC_DIRECTIONS = 8
 MAX_REDRAWS = 50
@@ -111,13 +113,14 @@ class AtlasDraws:
 
     @property
     def description(self) -> str:
-        return (f"{N_DRAWS} shapes S(., z*) of the {self.atlas_name!r} atlas at latent codes z* drawn from its data "
+        return (f"{N_DRAWS} shapes S(., z*) (split test: the first {TEST_DRAWS}) of the {self.atlas_name!r} atlas at "
+                "latent codes z* drawn from its data "
                 "prior; the truth is the atlas itself (the well-specified control; ids draw-0..)")
 
     def ids(self, split: str = "test") -> list[str]:
         if split not in self.split_names:
             raise ValueError(f"dataset atlas-{self.atlas_name} has splits {', '.join(self.split_names)}, got {split!r}")
-        return [f"draw-{i}" for i in range(N_DRAWS)]
+        return [f"draw-{i}" for i in range(TEST_DRAWS if split == "test" else N_DRAWS)]
 
     def load(self, shape_id: str) -> AtlasShape:
         """The shape, from memory, the on-disk cache (keyed by the atlas's digest) or built anew."""
