@@ -218,12 +218,16 @@ def _newton_polish(target, z, grad_tol: float, floor: float, max_steps: int) -> 
 
 
 def grad_norms(target, z: np.ndarray) -> np.ndarray:
-    """||grad U||_2 at each row of z (M, P)."""
+    """||grad U||_2 at each row of z (M, P), one row at a time as `refine_maps` measures it (a batched
+    float32 evaluation rounds differently)."""
     import torch
 
-    zz = torch.as_tensor(np.asarray(z), dtype=torch.float32).clone().requires_grad_(True)
-    (g,) = torch.autograd.grad(target.potential(zz).sum(), zz)
-    return torch.linalg.norm(g, dim=1).numpy().astype(np.float64)
+    out = []
+    for row in np.asarray(z, dtype=np.float32):
+        zz = torch.tensor(row, requires_grad=True)
+        (g,) = torch.autograd.grad(target.potential(zz), zz)
+        out.append(float(torch.linalg.norm(g)))
+    return np.asarray(out)
 
 
 @dataclass(frozen=True)
