@@ -165,3 +165,18 @@ def test_reference_volume_draws_are_calibrated_for_the_oracle_and_not_for_overco
     # end to end: the spread of the oracle's LV volume is sigma times the area (a parallel surface)
     out = volumes(shape, None, ReferenceReconstruction(shape, 0.5, 1.0, 500, 3), n_draws=48, spacing_mm=3.0)
     assert out["vol_lv_cavity_std_ml"] == pytest.approx(0.5 * shape.area(LV_ENDO) / 1000, rel=0.35)
+
+
+def test_gaussian_volume_draws_through_the_grid_have_the_closed_form_crps():
+    # draws whose LV cavity volumes are the quantiles of N(mu, sd^2): radii r_i = (3 V_i / 4 pi)^(1/3)
+    from scipy.stats import norm
+
+    shape = _sphere_shape()
+    mu, sd, s = 34.0, 2.0, 40
+    vols = mu + sd * norm.ppf((np.arange(s) + 0.5) / s)
+    factors = (3 * vols * 1000 / (4 * np.pi)) ** (1 / 3) / 20.0
+    out = volumes(shape, None, BallDraws(factors), n_draws=s, spacing_mm=2.0)
+    truth = out["vol_lv_cavity_true_ml"]
+    closed = crps_gaussian(np.array([mu]), np.array([sd]), np.array([truth]))[0]
+    assert out["vol_lv_cavity_crps_ml"] == pytest.approx(closed, rel=0.05)
+    assert out["vol_lv_cavity_std_ml"] == pytest.approx(sd, rel=0.05)
