@@ -18,7 +18,7 @@ def test_status_is_its_string_and_refuses_others():
     assert Status("ok") is Status.OK and Status.OK == "ok" and {"ok": 1}[Status.OK] == 1
     assert f"{Status.TIMEOUT:>8}" == " timeout" and str(Status.SKIPPED) == "skipped"
     assert json.dumps({Status.OK: Status.FAILED}) == '{"ok": "failed"}'
-    with pytest.raises(ValueError, match="status must be one of ok, failed, timeout, skipped, got 'done'"):
+    with pytest.raises(ValueError, match="status must be one of ok, failed, timeout, skipped, unscored, got 'done'"):
         Status("done")
     with pytest.raises(ValueError, match="got 'done'"):
         CellResult("k", "done")
