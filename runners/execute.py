@@ -28,6 +28,7 @@ from typing import Any, Callable, Iterable
 
 from shapeuq.core import registry as core
 from shapeuq.core.status import Status
+from shapeuq.runners.progress import Progress, cell_name
 from shapeuq.runners.result import CellResult, metric_versions, now, stale_metrics
 from shapeuq.runners.store import Store, StoreError
 from shapeuq.runners.suite import Cell, canonical_json
@@ -277,8 +278,9 @@ def run_isolated(cell: Cell, max_maps: int | None = None) -> CellResult:
 
 
 def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs: int,
-             max_maps: int | None = None) -> None:
-    """Run cells as Dask tasks (a LocalCluster of `jobs` one-thread workers without a scheduler)."""
+             max_maps: int | None = None, progress: Progress | None = None) -> None:
+    """Run cells as Dask tasks (a LocalCluster of `jobs` one-thread workers without a scheduler).
+    `progress` is told the dashboard's address and asks the scheduler which cells run (`dask_running`)."""
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -291,6 +293,10 @@ def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs
     try:
         futures = {client.submit(run_isolated, cell, max_maps, key=f"cell-{cell.key}", pure=False, retries=0): cell
                    for cell in cells}
+        if progress is not None:
+            progress.note(dashboard_line(client))
+            by_key = {f"cell-{c.key}": c for c in cells}
+            progress.poll = lambda: {by_key[k].key: cell_name(by_key[k]) for k in dask_running(client) if k in by_key}
         for future in as_completed(futures):
             cell = futures[future]
             try:
@@ -299,9 +305,30 @@ def run_dask(cells: list[Cell], on_result: OnResult, scheduler: str | None, jobs
                 result = CellResult.empty(cell, Status.FAILED, f"dask task failed: {exc!r}")
             on_result(cell, result)
     finally:
+        if progress is not None:
+            progress.poll = None
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def dashboard_line(client: Any) -> str:
+    """Where the Dask dashboard of `client` is, or why there is none."""
+    import importlib.util
+
+    if "dashboard" not in client.scheduler_info().get("services", {}):
+        return "Dask dashboard: none (the scheduler serves none)"
+    plots = "" if importlib.util.find_spec("bokeh") else " (its plots need bokeh: pip install bokeh)"
+    return f"Dask dashboard: {client.dashboard_link}{plots}"
+
+
+def _executing(dask_scheduler: Any) -> list[str]:
+    return [ts.key for ws in dask_scheduler.workers.values() for ts in getattr(ws, "executing", ())]
+
+
+def dask_running(client: Any) -> list[str]:
+    """Keys of the tasks the scheduler knows to be executing on a worker now."""
+    return list(client.run_on_scheduler(_executing))
 
 
 def _dask_worker_env() -> dict[str, str]:
@@ -332,95 +359,6 @@ def metric_columns(cells: Iterable[Cell]) -> list[tuple]:
                     seen.add(spec.name)
                     out.append((spec.name, spec.unit, spec.direction, spec.doc, fn_name, len(out)))
     return out
-
-
-def cell_name(cell: Cell) -> str:
-    """A cell as a reader names it: experiment/method/shape/scenario (#repetition when > 0)."""
-    rep = f"#{cell.repetition}" if cell.repetition else ""
-    return f"{cell.experiment}/{cell.method_label}/{cell.shape}/{cell.scenario_label}{rep}"
-
-
-class Progress:
-    """Progress on stderr: counts per status, remaining cells and the cells running now (off when quiet).
-
-    On a terminal a tqdm bar; otherwise (a log file, a batch job) plain lines: one at once, one
-    every `every` finished cells (default: about 20 lines per run, at least one per 10 cells),
-    one per cell that is not ok, and a last one, so a log shows how far a run got.
-    """
-
-    def __init__(self, total: int, quiet: bool, already: int, *, jobs: int = 1, stream: Any = None,
-                 every: int | None = None):
-        self.counts: Counter[Status] = Counter()
-        self.total = total
-        self.running: dict[str, str] = {}
-        self.stream = stream if stream is not None else sys.stderr
-        self.quiet = quiet
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.every = every or max(1, min(10, -(-total // 20)))
-        self.t0 = time.monotonic()
-        self.bar = None
-        if quiet:
-            return
-        head = f"{total} cells to run" + (f" ({already} already done)" if already else "") + f" on {jobs} worker(s)"
-        if self.tty:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, unit="cell", file=self.stream, dynamic_ncols=True,
-                            desc=f"cells ({already} already done)" if already else "cells")
-            self._postfix()
-            self.bar.refresh()
-        else:
-            self._line(head)
-
-    def _line(self, text: str) -> None:
-        print(text, file=self.stream, flush=True)
-
-    def _counts(self) -> str:
-        done = sum(self.counts.values())
-        return " ".join(f"{s}={self.counts[s]}" for s in Status) + f" remaining={self.total - done}"
-
-    def _running(self, limit: int = 3) -> str:
-        names = list(self.running.values())
-        more = f" +{len(names) - limit} more" if len(names) > limit else ""
-        return ("running: " + ", ".join(names[:limit]) + more) if names else ""
-
-    def _postfix(self) -> None:
-        run = self._running(2)
-        self.bar.set_postfix_str(self._counts() + (f" | {run}" if run else ""), refresh=False)
-
-    def start(self, cell: Cell) -> None:
-        """A worker began `cell`."""
-        self.running[cell.key] = cell_name(cell)
-        if self.bar is not None:
-            self._postfix()
-            self.bar.refresh()
-
-    def update(self, status: Status, cell: Cell | None = None, error: str | None = None) -> None:
-        """`cell` finished with `status`."""
-        self.counts[Status(status)] += 1
-        if cell is not None:
-            self.running.pop(cell.key, None)
-        if self.quiet:
-            return
-        if status != Status.OK and cell is not None:  # a line of its own, above the bar on a terminal
-            lines = [ln.strip() for ln in (error or "").splitlines() if ln.strip()]
-            text = f"  {status}: {cell_name(cell)} ({(lines[-1] if lines else 'no reason')[:160]})"
-            self.bar.write(text, file=self.stream) if self.bar is not None else self._line(text)
-        if self.bar is not None:
-            self._postfix()
-            self.bar.update(1)
-            return
-        done = sum(self.counts.values())
-        if done % self.every == 0 or done == self.total:
-            elapsed = time.monotonic() - self.t0
-            eta = f", about {elapsed / done * (self.total - done):.0f} s left" if done < self.total else ""
-            run = self._running()
-            self._line(f"cells {done}/{self.total} ({100 * done / max(self.total, 1):.0f}%) {self._counts()}; "
-                       f"{elapsed:.0f} s{eta}" + (f"; {run}" if run else ""))
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
@@ -466,7 +404,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
             if executor == "local":
                 run_local(runnable, on_result, jobs, max_maps, on_start=progress.start)
             else:
-                run_dask(runnable, on_result, scheduler, jobs, max_maps)
+                run_dask(runnable, on_result, scheduler, jobs, max_maps, progress=progress)
         outcome = "complete"
     finally:
         progress.close()

@@ -369,7 +369,7 @@ def test_progress_lines_every_few_cells():
     bar = Progress(3, False, already=0, stream=term)
     bar.start(Fake(0))
     bar.start(Fake(1))
-    assert "running: e/m/s0/sc, e/m/s1/sc" in term.getvalue()  # drawn at once, before any cell finished
+    assert "running 2: e/m/s0/sc, e/m/s1/sc" in term.getvalue()  # drawn at once, before any cell finished
     bar.update("failed", Fake(1), "Traceback ...\nRuntimeError: boom")
     bar.close()
     assert "\r" in term.getvalue() and "  failed: e/m/s1/sc (RuntimeError: boom)\n" in term.getvalue()
