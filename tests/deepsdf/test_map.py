@@ -88,7 +88,7 @@ def test_latent_reconstruction_with_samples(toy_atlas):
 
 def test_registration_params_and_errors(toy_atlas):
     assert METHODS.get("deepsdf-map") is DeepSDFMAP and "atlas" in DeepSDFMAP.needs
-    with pytest.raises(ValueError, match="parameter .prior. of .deepsdf-map. must be one of paper, data, got .flat."):
+    with pytest.raises(ValueError, match="parameter .prior. of .deepsdf-map. must be one of paper, data, data-lw, got .flat."):
         DeepSDFMAP.make_params({"prior": "flat"})
     with pytest.raises(ValueError, match="unknown parameter"):
         DeepSDFMAP.make_params({"n_init": 3})
