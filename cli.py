@@ -427,7 +427,9 @@ def _run_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Arg
     p.add_argument("--only", metavar="EXPERIMENT[,...]", help="run only these experiments")
     p.add_argument("--methods", metavar="A,B", help="run only these methods (names or labels)")
     p.add_argument("--jobs", type=positive_int, default=None, metavar="N", help="worker processes (default: one per core)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local: worker processes on this machine (default); dask: Dask tasks, on --scheduler or "
+                        "on a local cluster of --jobs workers")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (default: a LocalCluster)")
     p.add_argument("--fresh", action="store_true", help="recompute cells that are already ok")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -511,7 +513,8 @@ def _show_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Ar
     p.add_argument("--out", metavar="FILE.png", help="the picture to write (required for shape; optional for cell)")
     p.add_argument("--heart", metavar="ID",
                    help="cell: refit the cell's definition on this heart instead (e.g. a pathological test-ood one)")
-    p.add_argument("--dataset", default="synthetic")
+    p.add_argument("--dataset", default="synthetic",
+                   help="shape: the dataset of the shape id (default synthetic; `shapeuq list datasets`)")
     p.add_argument("--labels", metavar="SURFACE=VALUE,...",
                    help="labels of a single labelled file, e.g. lv_endo=1,lv_epi=2,rv_endo=3,rv_epi=4 (for a label "
                         "volume each surface encloses VALUE+VALUE..., e.g. lv_epi=1+2)")

@@ -273,14 +273,19 @@ SYNTHETIC = dataset("synthetic")(SyntheticDataset())
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`shapeuq build-cohort [--seed S] [--jobs N] [--split SPLIT]`: build the cohort into the cache."""
+    """`shapeuq build-cohort`: build the synthetic cohort's hearts (meshes and exact SDF data) into the cache."""
     import argparse
     import time
 
-    ap = argparse.ArgumentParser(prog="shapeuq build-cohort", description=main.__doc__)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--split", default="all", choices=SPLITS)
+    ap = argparse.ArgumentParser(
+        prog="shapeuq build-cohort",
+        description="Build the synthetic cohort's hearts (their meshes and SDF samples) into the cache, so that "
+                    "training and runs do not build them on first use. Hearts already cached are kept.")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="cohort seed: another seed draws another cohort (default 0, the one the suites use)")
+    ap.add_argument("--jobs", type=int, default=2, help="processes that build hearts in parallel (default 2)")
+    ap.add_argument("--split", default="all", choices=SPLITS,
+                    help="build only this split's hearts (default: all)")
     a = ap.parse_args(argv)
     if a.jobs < 1:
         ap.error("--jobs must be >= 1")

@@ -5,7 +5,7 @@ and surface) on the fits the model is fitted from.
 
 Runs each method of METHODS (the default suite's settings under the ordinary likelihood, whose
 posterior is sharp and whose mean follows the data: the field then carries the misfit; predictive
-"latent") on sparse observations (SCENARIOS) of the cohort's `val` hearts, which neither train
+"latent") on sparse observations (100 points on the four surfaces, and 100 LV points) of the cohort's `val` hearts, which neither train
 the atlas nor are tested, through the ordinary runner (resumable, results in their own store),
 collects the per-point residuals and features of the `misfit_data` metric, fits one
 `methods.deepsdf.misfit.MisfitModel` per method by maximum likelihood and writes them beside the

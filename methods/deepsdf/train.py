@@ -307,10 +307,14 @@ def train_atlas(profile: str = "default", out: str | Path | None = None, seed: i
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="train-atlas", description="Train the DeepSDF shape atlas on the cohort.")
-    p.add_argument("--profile", choices=sorted(PROFILES), default="default")
+    p = argparse.ArgumentParser(prog="shapeuq train-atlas",
+                                description="Train the DeepSDF shape atlas on the cohort's training hearts; it "
+                                            "resumes from the last snapshot unless --no-resume.")
+    p.add_argument("--profile", choices=sorted(PROFILES), default="default",
+                   help="network size and training length: tiny (seconds, for tests), default (the shipped "
+                        "atlas, 64 epochs), paper (the paper's 2000 epochs)")
     p.add_argument("--out", default=None, help="checkpoint file (default: the shipped one for the profile)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial weights, the latents and the batch order (default 0)")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing snapshot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
