@@ -9,15 +9,20 @@ one run each of:
 - `nuts-numpyro-dense`: a dense metric adapted during warm-up, started at MAPs;
 - `nuts-numpyro-warm`: the Laplace covariance at the best MAP as a fixed dense metric.
 
-Every row uses the same chains, warm-up and samples (the dense rows' longer default warm-up is
-replaced by `--warmup`, so the comparison is at equal budget). Per run: min and median bulk ESS and
+Every row uses the same chains, warm-up and samples (`--warmup` replaces the rows' own defaults, so
+the comparison is at equal iterations; the adapted dense metric needs windows well above P = 64-65
+draws: at 150 warm-up steps its estimate is rank-deficient and every tree hits the depth cap). Per run: min and median bulk ESS and
 min tail ESS over the latent dimensions (and zeta^2), max rank-normalised split R-hat, divergences,
 tree-depth saturation, gradient evaluations and wall time; ESS per 1000 gradients and per second
 use the min bulk ESS (the dimension that limits every estimate; ArviZ caps bulk ESS at
 N log10 N, which the min rarely reaches). One pinned core, as a harness worker.
 
     .venv/bin/python benchmarks/bench_dense_metric.py [--atlas default] [--hearts 4] [--chains 4]
-        [--warmup 150] [--samples 200] [--quick]
+        [--warmup 300] [--samples 200] [--quick]
+
+With the defaults the adapted dense rows dominate the cost (about 100k gradients per 2 chains on the
+default atlas under the ordinary likelihood, against 5k for the Laplace metric): expect an hour or
+more on one quiet core.
 """
 
 from __future__ import annotations
@@ -85,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--atlas", default="default")
     ap.add_argument("--hearts", type=int, default=4)
     ap.add_argument("--chains", type=int, default=4)
-    ap.add_argument("--warmup", type=int, default=150)
+    ap.add_argument("--warmup", type=int, default=300)
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--points", type=int, default=100)
     ap.add_argument("--max-tree-depth", type=int, default=8)
