@@ -19,10 +19,10 @@ def fitted(tmp_path_factory):
     for ext in (".safetensors", ".json"):
         shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", root / f"tiny{ext}")
     mp = pytest.MonkeyPatch()
-    mp.setattr(misfit, "SCENARIOS", (("surface_points", "n = 60"),))
+    mp.setattr(fit_misfit, "SCENARIOS", (("surface_points", "n = 60"),))
     try:
         rc = fit_misfit.main(["--atlas", str(root / "tiny.safetensors"), "--methods", "laplace", "--jobs", "2",
-                          "--results", str(root / "results"), "--quiet"])
+                              "--results", str(root / "results"), "--quiet"])
     finally:
         mp.undo()
     assert rc == 0
