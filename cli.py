@@ -51,12 +51,12 @@ def cmd_list(args: argparse.Namespace) -> int:
             desc = tomllib.loads((SUITES_DIR / f"{name}.toml").read_text()).get("description", "")
             print(f"{name:<24} {desc}")
         return 0
-    from shapeuq.runners.discovery import listing
+    from shapeuq.runners import listing
 
-    found = _discover(args)
-    for name, status, detail in listing(args.kind):
+    found = listing.load(tuple(args.plugin or ()))  # cached: the registries' modules import in seconds
+    for name, status, detail in found["kinds"][args.kind]:
         print(f"{name:<28} {status:<12} {detail}")
-    other = {m: r for m, r in found.failed_modules.items() if ".methods." not in m or args.kind != "methods"}
+    other = {m: r for m, r in found["failed_modules"].items() if ".methods." not in m or args.kind != "methods"}
     if other:
         _log(f"note: {len(other)} module(s) could not be imported, their entries are missing:")
         for mod, reason in sorted(other.items()):
@@ -168,6 +168,8 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 EXPORT_BASE = ("key", "experiment", "method", "shape", "scenario", "repetition", "status", "runtime_s")
 EXPORT_REASONS = ("error", "metric_errors")
+EXPORT_PROVENANCE = ("suite", "method_name", "scenario_name", "started_at", "finished_at", "host",
+                     "method_version", "shapeuq_version")
 
 
 def _export_value(val):
@@ -176,8 +178,10 @@ def _export_value(val):
 
 
 def export_frame(results: str, suite: str | None = None):
-    """One row per cell: key, experiment, method, shape, scenario, repetition, status, runtime_s,
-    `param.<name>` (method) and `scenario.<name>` parameters, metrics, then error and metric_errors.
+    """One row per cell: key, experiment, method (its label), shape, scenario (its label), repetition,
+    status, runtime_s, where it comes from (suite, the method's and scenario's registered names, start
+    and end times, host, the method's and shapeuq's versions), `param.<name>` (method) and
+    `scenario.<name>` parameters, metrics, then error and metric_errors.
 
     Every column appears once: a metric named like another column is refused (ValueError),
     unless it only repeats that column's value in every row (it is then left out).
@@ -194,7 +198,7 @@ def export_frame(results: str, suite: str | None = None):
         order = [c["name"] for c in store.columns()]
     params = list(dict.fromkeys(f"param.{k}" for r in rows for k in r["params"]))
     scen = list(dict.fromkeys(f"scenario.{k}" for r in rows for k in r["scenario_params"]))
-    fixed = [*EXPORT_BASE, *params, *scen, *EXPORT_REASONS]
+    fixed = [*EXPORT_BASE, *EXPORT_PROVENANCE, *params, *scen, *EXPORT_REASONS]
     seen = {k for r in rows for k in r["metrics"]}
     repeats = {c for c in seen & set(EXPORT_BASE)
                if all(c not in r["metrics"] or r["metrics"][c] == r[c] for r in rows)}
@@ -210,14 +214,17 @@ def export_frame(results: str, suite: str | None = None):
         records.append({
             "key": r["key"], "experiment": r["experiment"], "method": r["method_label"], "shape": r["shape"],
             "scenario": r["scenario_label"], "repetition": r["repetition"], "status": r["status"].value,
-            "runtime_s": r["runtime_s"],
+            "runtime_s": r["runtime_s"], "suite": suite or r["suite"], "method_name": r["method"],
+            "scenario_name": r["scenario"], "started_at": r["started_at"], "finished_at": r["finished_at"],
+            "host": r["host"], "method_version": r["versions"].get("method"),
+            "shapeuq_version": r["versions"].get("shapeuq"),
             **{f"param.{k}": _export_value(v) for k, v in r["params"].items()},
             **{f"scenario.{k}": _export_value(v) for k, v in r["scenario_params"].items()},
             **{c: r["metrics"].get(c) for c in metric_cols},
             "error": r["error"],
             "metric_errors": "; ".join(f"{k}: {v}" for k, v in sorted(errors.items())) or None,
         })
-    columns = [*EXPORT_BASE, *params, *scen, *metric_cols, *EXPORT_REASONS]
+    columns = [*EXPORT_BASE, *EXPORT_PROVENANCE, *params, *scen, *metric_cols, *EXPORT_REASONS]
     dup = sorted({c for c in columns if columns.count(c) > 1})
     if dup:
         raise ValueError(f"export columns {', '.join(dup)} appear twice; every column must be unique")
@@ -463,7 +470,9 @@ def _status_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.
 def _export_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
     p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
                        description="Export one row per cell: key, experiment, method, shape, scenario, "
-                                   "repetition, status, runtime_s, param.NAME (method parameters), scenario.NAME "
+                                   "repetition, status, runtime_s, suite, method_name, scenario_name, started_at, "
+                                   "finished_at, host, method_version, shapeuq_version, param.NAME (method "
+                                   "parameters), scenario.NAME "
                                    "(scenario parameters), one column per metric, then error and metric_errors.")
     p.add_argument("--format", choices=("csv", "parquet"), required=True)
     p.add_argument("--out", metavar="FILE", help="output file (default: DIR/cells.FORMAT)")

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from harness_helpers import toy_suite
 
-from shapeuq.cli import EXTERNAL_COMMANDS, main
+from shapeuq.cli import EXPORT_PROVENANCE, EXTERNAL_COMMANDS, main
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -62,7 +62,7 @@ def test_readme_method_runs_and_is_published(discovered, tmp_path, monkeypatch, 
         assert main(["export", "--results", str(results), "--format", fmt, "--out", str(out)]) == 0
         frame = pd.read_csv(out) if fmt == "csv" else pd.read_parquet(out)
         assert list(frame.columns) == ["key", "experiment", "method", "shape", "scenario", "repetition", "status",
-                                       "runtime_s", "param.inflate", "param.jitter", "param.sleep_s",
+                                       "runtime_s", *EXPORT_PROVENANCE, "param.inflate", "param.jitter", "param.sleep_s",
                                        "scenario.n", "scenario.sigma", "toy_abs", "toy_std", "error", "metric_errors"]
         assert len(frame) == 8 and set(frame["status"]) == {"ok", "failed"}
     # the leaderboard value is the mean over the method's ok cells
@@ -225,7 +225,8 @@ def test_export_refuses_a_metric_named_like_an_export_column(discovered, tmp_pat
         store.write(cell, CellResult(cell.key, "ok", metrics={"runtime_s": 2.0, "m": 1.0}, runtime_s=2.0))
     frame = export_frame(str(tmp_path))
     assert list(frame.columns) == ["key", "experiment", "method", "shape", "scenario", "repetition", "status",
-                                   "runtime_s", "param.jitter", "scenario.n", "m", "error", "metric_errors"]
+                                   "runtime_s", *EXPORT_PROVENANCE, "param.jitter", "scenario.n", "m", "error",
+                                   "metric_errors"]
     with Store(tmp_path) as store:  # one that differs from it is refused
         store.write(cell, CellResult(cell.key, "ok", metrics={"runtime_s": 3.0}, runtime_s=2.0))
     with pytest.raises(ValueError, match="runtime_s have the name of an export column"):
