@@ -300,12 +300,14 @@ def cmd_show_cell(args: argparse.Namespace) -> int:
             raise ValueError(f"show cell: --{flag.replace('_', '-')} is for `show shape`")
     _log(f"loading cell {args.id[0]} from {Path(args.results) / 'results.sqlite'}...")  # imports take seconds
     from shapeuq.publisher.surface_maps import draw_cell
-    from shapeuq.runners.cellview import find_row, report
+    from shapeuq.runners.cellview import find_row, report, write_inference_data
     from shapeuq.runners.store import Store
 
     with Store(args.results, create=False) as store:
         row = find_row(store, args.id[0])
         columns = {c["name"]: c for c in store.columns()}
+        if args.arviz:
+            _log(f"wrote {write_inference_data(row, store.load_array, args.arviz)}")
     print("\n".join(report(row, columns)))
     if args.out:
         if row["status"] != Status.OK:
@@ -330,6 +332,8 @@ def cmd_show(args: argparse.Namespace) -> int:
         raise ValueError("show shape: give --out FILE.png (the picture to write)")
     if args.heart:
         raise ValueError("show shape: --heart is for `show cell`; give the heart's id as ID")
+    if args.arviz:
+        raise ValueError("show shape: --arviz is for `show cell KEY` (a cell's posterior draws)")
 
     # a mesh file: an existing path, a name with an extension, or SURFACE=PATH; a dataset id is none of these
     is_file = [os.path.exists(a) or "=" in a or bool(os.path.splitext(a)[1]) for a in args.id]
@@ -522,6 +526,9 @@ def _show_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Ar
     p.add_argument("--out", metavar="FILE.png", help="the picture to write (required for shape; optional for cell)")
     p.add_argument("--heart", metavar="ID",
                    help="cell: refit the cell's definition on this heart instead (e.g. a pathological test-ood one)")
+    p.add_argument("--arviz", metavar="FILE.nc",
+                   help="cell: write its posterior draws and per-draw sampler statistics as ArviZ InferenceData "
+                        "(netCDF; az.from_netcdf, then az.summary, az.plot_trace, az.plot_rank)")
     p.add_argument("--dataset", default="synthetic",
                    help="shape: the dataset of the shape id (default synthetic; `shapeuq list datasets`)")
     p.add_argument("--labels", metavar="SURFACE=VALUE,...",

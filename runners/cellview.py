@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 from typing import Any
 
+import numpy as np
+
 from shapeuq.core.status import Status
 from shapeuq.runners.suite import Cell
 
@@ -98,3 +100,54 @@ def rebuild(cell: Cell, shape_id: str | None = None) -> tuple[Any, Any, Any, dic
     method, context = build(cell, shape)
     reconstruction, fit_s = fit(method, observation, context)
     return shape, observation, reconstruction, {"fit_s": fit_s, "key": cell.key}
+
+
+# a cell's arrays as ArviZ names them: posterior variables, and per-draw sampler statistics
+POSTERIOR_ARRAYS = {"latent_samples": "z", "zeta2_samples": "zeta2"}
+SAMPLE_STATS_ARRAYS = {"num_steps": "n_steps", "tree_depth": "tree_depth", "divergent": "diverging"}
+
+
+def inference_data(row: dict[str, Any], load_array: Any) -> Any:
+    """The cell's posterior draws (`z`: latent_samples (chains, draws, D); `zeta2` when inferred) and
+    per-draw sampler statistics (`n_steps`, `tree_depth`, `diverging`) as ArviZ InferenceData, so
+    that `az.summary`, `az.plot_trace` or `az.plot_rank` work on any sampled cell. `load_array`
+    reads an artifact's array from its digest (`Store.load_array`)."""
+    import arviz as az
+
+    where = f"cell {row['key'][:12]} ({row['method_label']} on {row['shape']})"
+    arrays = {name: np.asarray(load_array(row["artifacts"][name])) for name in
+              (*POSTERIOR_ARRAYS, *SAMPLE_STATS_ARRAYS) if name in row["artifacts"]}
+    if "latent_samples" not in arrays:
+        raise ValueError(f"{where} stored no posterior draws (artifacts: {', '.join(sorted(row['artifacts'])) or 'none'}; "
+                         f"status {row['status']}); --arviz needs a cell of a method that samples a posterior")
+    latent = arrays["latent_samples"]
+    if latent.ndim != 3:
+        raise ValueError(f"{where}: latent_samples has shape {latent.shape}, expected (chains, draws, D)")
+    chains_draws = latent.shape[:2]
+    posterior = {"z": latent}
+    stats = {}
+    for name, arr in arrays.items():
+        target = posterior if name in POSTERIOR_ARRAYS else stats
+        if name == "latent_samples":
+            continue
+        if arr.shape != chains_draws:
+            raise ValueError(f"{where}: artifact {name} has shape {arr.shape}, expected (chains, draws) = {chains_draws}")
+        target[(POSTERIOR_ARRAYS | SAMPLE_STATS_ARRAYS)[name]] = arr
+    attrs = {"shapeuq_cell": row["key"], "suite": row["suite"], "experiment": row["experiment"],
+             "method": row["method"], "method_label": row["method_label"], "shape": row["shape"],
+             "scenario": row["scenario_label"], "repetition": int(row["repetition"])}
+    return az.from_dict(posterior=posterior, sample_stats=stats or None, dims={"z": ["latent_dim"]},
+                        coords={"latent_dim": np.arange(latent.shape[2])}, posterior_attrs=attrs,
+                        sample_stats_attrs=attrs if stats else None)
+
+
+def write_inference_data(row: dict[str, Any], load_array: Any, path: Any) -> Any:
+    """Write the cell's InferenceData (`inference_data`) to a netCDF file; returns the path."""
+    from pathlib import Path
+
+    path = Path(path)
+    if path.suffix != ".nc":
+        raise ValueError(f"--arviz {path}: give a .nc file (netCDF, what az.from_netcdf reads)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    inference_data(row, load_array).to_netcdf(str(path))
+    return path
