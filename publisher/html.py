@@ -26,6 +26,7 @@ class Section:
     notes: list[str] = field(default_factory=list)
     figures: list[Path] = field(default_factory=list)
     anchor: str = ""
+    csv: str = ""  # the table's CSV file, relative to the page (linked beside the title and in the provenance)
     # per row (optional): {"name", "columns": [header...], "directions": [...], "hearts": {heart: [value...]}}
     details: list[dict] | None = None
 
@@ -40,7 +41,8 @@ th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0}
 th:hover{background:#dfe5f2}th.asc::after{content:" \\25B2"}th.desc::after{content:" \\25BC"}
 td:first-child,th:first-child,td:nth-child(2),th:nth-child(2){text-align:left}
 table.sortable>tbody>tr:not(.detail)>td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
-.findings li{margin:.2rem 0}
+.findings li{margin:.2rem 0}details.note summary{cursor:pointer}details.note div{margin:.1rem 0}
+a.csv{font-size:.75rem;font-weight:normal;margin-left:.4rem}details.prov summary{font-weight:600;cursor:pointer}
 tr.reference td{color:#5b6275;font-style:italic}
 .notes{font-size:.8rem;color:#4a5163}.prov{font-size:.8rem;background:#f6f7fa;padding:.6rem;border-radius:4px}
 img{max-width:100%;height:auto;border:1px solid #e4e6ee;margin:.4rem 0}
@@ -117,7 +119,7 @@ document.querySelectorAll('table.sortable').forEach(function(t){
     var words = box.value.toLowerCase().split(/\\s+/).filter(Boolean);
     Array.prototype.forEach.call(t.tBodies[0].rows, function(r){
       var text = r.textContent.toLowerCase();
-      r.style.display = words.every(function(w){ return text.indexOf(w) >= 0; }) ? '' : 'none';
+      r.style.display = !words.length || words.some(function(w){ return text.indexOf(w) >= 0; }) ? '' : 'none';
     });
   });
   var cmp = document.getElementById(t.id + '-compare');
@@ -182,10 +184,13 @@ def _table(sec: Section, index: int) -> str:
     keys = [[k if isinstance(k, (int, float, str)) or k is None else str(k) for k in row] for row in keys]
     keys = [[_clean(k) for k in row] for row in keys]  # NaN -> None
     head = "".join(f"<th>{html.escape(h)}</th>" for h in sec.headers)
+    notes = bool(sec.headers) and sec.headers[-1].strip().lower() == "notes"
     body = []
     for i, row in enumerate(sec.rows):
         cls = ' class="reference"' if any("(reference)" in str(c) for c in row[:2]) else ""
         cells = [html.escape(str(c)) for c in row]
+        if notes and cells:
+            cells[-1] = note_summary(str(row[-1]))
         if sec.details is not None and cells:
             cells[0] = (f'<button class="expand" type="button" aria-expanded="false" title="per-heart values">+</button>'
                         + cells[0])
@@ -206,7 +211,7 @@ def _tools(sec: Section, index: int) -> str:
     """The filter box, and the paired comparison of two rows when the rows have per-heart values."""
     tid = f"table-{index}"
     parts = [f"<div class='tools'><label>filter <input class='filter' id='{tid}-filter' type='search' "
-             f"placeholder='words every shown row contains, e.g. nuts oracle'></label>"
+             f"placeholder='rows with any of these words, e.g. nuts oracle'></label>"
              + (" <span>+ in the first column: per-heart values</span>" if sec.details is not None else "")
              + "</div>"]
     if sec.details:
@@ -223,13 +228,40 @@ def _tools(sec: Section, index: int) -> str:
     return "".join(parts)
 
 
+NOTE_CHARS = 80  # a row's notes longer than this show their first reason, the rest on demand
+
+
+def note_summary(text: str) -> str:
+    """A row's notes as one short line: the first reason (cut) and how many more, with the full
+    text, one reason a line, in a <details> that opens on a click. Short notes stay as they are."""
+    if len(text) <= NOTE_CHARS:
+        return html.escape(text)
+    reasons = [r.strip() for r in text.split("; ") if r.strip()]
+    first = reasons[0] if len(reasons[0]) <= NOTE_CHARS - 12 else reasons[0][: NOTE_CHARS - 13] + "…"
+    more = f" (+{len(reasons) - 1} more)" if len(reasons) > 1 else ""
+    return (f"<details class='note'><summary>{html.escape(first + more)}</summary>"
+            + "".join(f"<div>{html.escape(r)}</div>" for r in reasons) + "</details>")
+
+
+def page_title(suite: str) -> str:
+    """The page's title: it names the suite, and a smoke run says that its numbers test the harness."""
+    title = f"shapeuq leaderboard: suite {suite}"
+    return title + (" (a smoke run: tiny budgets on one heart; the numbers test the harness, not the methods)"
+                    if suite == "smoke" else "")
+
+
 def render_html(title: str, sections: list[Section], provenance: list[str], intro: str = "",
                 findings: list[str] = ()) -> str:
-    """The whole page as a string (write it to leaderboard/index.html)."""
+    """The whole page as a string (write it to leaderboard/index.html): title, provenance with the
+    CSV files, findings, then one section per table."""
     parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
              f"<style>{_STYLE}</style></head><body><h1>{html.escape(title)}</h1>"]
     if intro:
         parts.append(f"<p>{html.escape(intro)}</p>")
+    prov = "".join(f"<div>{html.escape(line)}</div>" for line in provenance)
+    csvs = " · ".join(f"<a href='{html.escape(s.csv, quote=True)}'>{html.escape(s.csv)}</a>" for s in sections if s.csv)
+    parts.append(f"<details class='prov' id='provenance' open><summary>Provenance</summary>{prov}"
+                 + (f"<div>tables as CSV: {csvs}</div>" if csvs else "") + "</details>")
     if findings:
         parts.append("<h2>The paper's claims, checked</h2><ul class='findings'>"
                      + "".join(f"<li>{html.escape(f)}</li>" for f in findings) + "</ul>")
@@ -237,13 +269,12 @@ def render_html(title: str, sections: list[Section], provenance: list[str], intr
         f"<a href='#{html.escape(s.anchor or f'sec-{i}')}'>{html.escape(s.title)}</a>" for i, s in enumerate(sections)
     ) + "</nav>")
     for i, sec in enumerate(sections):
-        parts.append(f"<h2 id='{html.escape(sec.anchor or f'sec-{i}')}'>{html.escape(sec.title)}</h2>")
+        link = f" <a class='csv' href='{html.escape(sec.csv, quote=True)}'>CSV</a>" if sec.csv else ""
+        parts.append(f"<h2 id='{html.escape(sec.anchor or f'sec-{i}')}'>{html.escape(sec.title)}{link}</h2>")
         parts.append(_table(sec, i))
         if sec.notes:
             parts.append("<div class='notes'>" + "".join(f"<p>{html.escape(n)}</p>" for n in sec.notes) + "</div>")
         if sec.figures:
             parts.append("<div class='figs'>" + "".join(_img(f) for f in sec.figures if Path(f).exists()) + "</div>")
-    prov = "".join(f"<div>{html.escape(line)}</div>" for line in provenance)
-    parts.append(f"<h2 id='provenance'>Provenance</h2><div class='prov'>{prov}</div>")
     parts.append(f"<script>{_SCRIPT}</script></body></html>")
     return "\n".join(parts)

@@ -26,7 +26,7 @@ from shapeuq.publisher.bootstrap import Summary
 from shapeuq.publisher.figures import calibration_curves
 from shapeuq.publisher.findings import findings as compute_findings
 from shapeuq.publisher.findings import write_findings_block
-from shapeuq.publisher.html import Section, render_html
+from shapeuq.publisher.html import Section, page_title, render_html
 from shapeuq.publisher.layout import CI_NOTE, layout_for, presentation
 from shapeuq.publisher.paired import (compare, csv_fields, paired_header, paired_note, paired_text, rank_text,
                                       summary, units_note)
@@ -380,7 +380,7 @@ def _html_sections(tables: dict[str, Table], figures: dict[str, list[Path]]) -> 
         sections.append(Section(title=table.title or exp, headers=_headers(table, cols),
                                 rows=[_row_cells(table, r, cols) for r in table.rows], sort_keys=keys, details=details,
                                 notes=([table.summary] if table.summary else []) + table_notes(table),
-                                figures=figures.get(exp, []), anchor=exp))
+                                figures=figures.get(exp, []), anchor=exp, csv=f"{exp}.csv"))
         if table.extra:
             sections.append(_markdown_section(table.extra, f"{exp}-extra"))
     return sections
@@ -464,7 +464,7 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
         page = out_dir / "index.html"
         intro = ("Methods as rows, metrics as columns (units in brackets, arrows: better direction); "
                  "click a header to sort. Reference rows know the ground truth.")
-        page.write_text(render_html("shapeuq leaderboard", _html_sections(tables, made),
+        page.write_text(render_html(page_title(prov["suite"]), _html_sections(tables, made),
                                     [line.lstrip("- ") for line in provenance_lines(prov)], intro=intro,
                                     findings=[f.markdown().lstrip("- ").replace("**", "") for f in found]))
         written.append(page)

@@ -17,7 +17,7 @@ from shapeuq.core.digest import code_digest
 
 ROOT = Path(__file__).resolve().parents[2]
 BOARD = ("publisher/", "experiments/")
-REPUBLISH = "`make bench` (shapeuq run default; shapeuq publish)"
+REPUBLISH = "`make bench` then `make publish` (shapeuq run default; shapeuq publish --into-repo)"
 # page -> (the code that writes it, how to regenerate it)
 PAGES = {
     **{p.relative_to(ROOT).as_posix(): (BOARD, REPUBLISH)

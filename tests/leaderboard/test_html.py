@@ -89,8 +89,8 @@ def test_filter_expand_and_paired_comparison_in_headless_chromium(tmp_path, brow
     visible = lambda: page.eval_on_selector_all(  # noqa: E731
         "#table-0 tbody tr:not(.detail)", "rs => rs.filter(r => r.offsetParent !== null).map(r => r.cells[1].textContent)")
     assert visible() == ["nuts", "spsr", "laplace"]
-    page.fill("#table-0-filter", "20 PTS")
-    assert visible() == ["nuts", "spsr"]
+    page.fill("#table-0-filter", "NUTS laplace")  # rows with any of the words
+    assert visible() == ["nuts", "laplace"]
     page.fill("#table-0-filter", "boom")
     assert visible() == ["laplace"]
     page.fill("#table-0-filter", "")

@@ -1,0 +1,57 @@
+"""The page as a reader meets it (headless Chromium): the title names the suite, the provenance and
+the CSV links come first, long notes are one line per row with the full text on a click, and the
+filter finds the rows with any of its words."""
+
+from shapeuq.publisher.html import NOTE_CHARS, Section, note_summary, page_title, render_html
+
+LONG = "; ".join([f"2x geometry not scored: could not extract the reconstruction's lv_endo mesh ({i})" for i in range(4)])
+
+
+def page_file(tmp_path):
+    rows = [["1", "nuts-numpyro (oracle normals)", "0.1", ""], ["2", "spsr", "0.2", LONG],
+            ["ref", "oracle (reference)", "0.0", "short note"]]
+    sec = Section(title="Samplers", headers=["rank", "method", "ece ↓", "notes"], rows=rows, anchor="samplers",
+                  csv="samplers.csv")
+    text = render_html(page_title("default"), [sec], ["suite: default, 3 cells", "git revision: abc"])
+    path = tmp_path / "index.html"
+    path.write_text(text)
+    return path
+
+
+def test_title_provenance_csv_and_notes_in_headless_chromium(tmp_path, browser_page):
+    page = browser_page
+    page.goto(page_file(tmp_path).as_uri())
+    assert page.title() == "shapeuq leaderboard: suite default"
+    # the provenance comes before the first table, with the CSV files linked
+    order = page.evaluate("() => Array.from(document.querySelectorAll('#provenance, table.sortable')).map(e => e.tagName)")
+    assert order == ["DETAILS", "TABLE"]
+    assert page.eval_on_selector_all("#provenance a", "as => as.map(a => a.getAttribute('href'))") == ["samplers.csv"]
+    assert page.get_attribute("h2#samplers a.csv", "href") == "samplers.csv"
+    # a long note is one summary line; its full text shows on a click
+    note = "#table-0 tbody tr[data-i='1'] td:last-child"
+    summary = page.inner_text(f"{note} summary")
+    assert summary.endswith("(+3 more)") and len(summary) <= NOTE_CHARS
+    height = page.eval_on_selector("#table-0 tbody tr[data-i='1']", "r => r.getBoundingClientRect().height")
+    assert height < 40  # one line, not a wall of text
+    page.click(f"{note} summary")
+    full = page.eval_on_selector_all(f"{note} details div", "ds => ds.map(d => d.offsetHeight > 0 && d.textContent)")
+    assert full == LONG.split("; ")
+    assert page.inner_text("#table-0 tbody tr[data-i='2'] td:last-child") == "short note"
+    # the placeholder's own example finds rows: any of its words
+    visible = lambda: page.eval_on_selector_all(  # noqa: E731
+        "#table-0 tbody tr", "rs => rs.filter(r => r.offsetParent !== null).map(r => r.cells[1].textContent)")
+    example = page.get_attribute("#table-0-filter", "placeholder").split("e.g. ")[1]
+    page.fill("#table-0-filter", example)
+    assert visible() == ["nuts-numpyro (oracle normals)", "oracle (reference)"]
+    page.fill("#table-0-filter", "lv_endo")  # the notes' full text is searched too
+    assert visible() == ["spsr"]
+
+
+def test_a_smoke_run_says_so_in_its_title():
+    assert "smoke run" in page_title("smoke") and "not the methods" in page_title("smoke")
+    assert page_title("paper") == "shapeuq leaderboard: suite paper"
+
+
+def test_note_summary_keeps_short_notes_and_escapes():
+    assert note_summary("1x failed: <boom>") == "1x failed: &lt;boom&gt;"
+    assert note_summary(LONG).startswith("<details class='note'><summary>2x geometry not scored")
