@@ -41,7 +41,8 @@ th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0}
 th:hover{background:#dfe5f2}th.asc::after{content:" \\25B2"}th.desc::after{content:" \\25BC"}
 td:first-child,th:first-child,td:nth-child(2),th:nth-child(2){text-align:left}
 table.sortable>tbody>tr:not(.detail)>td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
-.findings li{margin:.2rem 0}details.note summary{cursor:pointer}details.note div{margin:.1rem 0}
+.findings li{margin:.2rem 0}table.sortable:not(.all) .more{display:none}
+button.columns{font-size:.78rem;cursor:pointer}details.note summary{cursor:pointer}details.note div{margin:.1rem 0}
 a.csv{font-size:.75rem;font-weight:normal;margin-left:.4rem}details.prov summary{font-weight:600;cursor:pointer}
 tr.reference td{color:#5b6275;font-style:italic}
 .notes{font-size:.8rem;color:#4a5163}.prov{font-size:.8rem;background:#f6f7fa;padding:.6rem;border-radius:4px}
@@ -113,6 +114,12 @@ document.querySelectorAll('table.sortable').forEach(function(t){
       tr.parentNode.insertBefore(d, tr.nextSibling); b.textContent = '−'; b.setAttribute('aria-expanded', 'true');
     });
   });
+  var wide = document.getElementById(t.id + '-columns');
+  if (wide) wide.addEventListener('click', function(){
+    var all = t.classList.toggle('all'), n = t.tHead.querySelectorAll('th.more').length;
+    wide.setAttribute('aria-pressed', String(all));
+    wide.textContent = all ? 'show the headline columns only' : 'show ' + n + ' more columns';
+  });
   var box = document.getElementById(t.id + '-filter');
   if (box) box.addEventListener('input', function(){
     closeDetails(t);
@@ -183,8 +190,10 @@ def _table(sec: Section, index: int) -> str:
     keys = sec.sort_keys if sec.sort_keys is not None else [list(r) for r in sec.rows]
     keys = [[k if isinstance(k, (int, float, str)) or k is None else str(k) for k in row] for row in keys]
     keys = [[_clean(k) for k in row] for row in keys]  # NaN -> None
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in sec.headers)
     notes = bool(sec.headers) and sec.headers[-1].strip().lower() == "notes"
+    more = hidden_columns(sec)
+    mark = lambda j: ' class="more"' if j in more else ""  # noqa: E731
+    head = "".join(f"<th{mark(j)}>{html.escape(h)}</th>" for j, h in enumerate(sec.headers))
     body = []
     for i, row in enumerate(sec.rows):
         cls = ' class="reference"' if any("(reference)" in str(c) for c in row[:2]) else ""
@@ -194,7 +203,7 @@ def _table(sec: Section, index: int) -> str:
         if sec.details is not None and cells:
             cells[0] = (f'<button class="expand" type="button" aria-expanded="false" title="per-heart values">+</button>'
                         + cells[0])
-        tds = "".join(f"<td>{c}</td>" for c in cells)
+        tds = "".join(f"<td{mark(j)}>{c}</td>" for j, c in enumerate(cells))
         body.append(f'<tr data-i="{i}"{cls}>{tds}</tr>')
     data_keys = html.escape(json.dumps(keys), quote=True)
     extra = ""
@@ -207,11 +216,22 @@ def _table(sec: Section, index: int) -> str:
             f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")
 
 
+def hidden_columns(sec: Section) -> set[int]:
+    """The columns behind the table's "all columns" button: those after the first HEADLINE, except
+    a last notes column."""
+    last = len(sec.headers) - (1 if sec.headers and sec.headers[-1].strip().lower() == "notes" else 0)
+    return set(range(HEADLINE, last)) if last > HEADLINE else set()
+
+
 def _tools(sec: Section, index: int) -> str:
-    """The filter box, and the paired comparison of two rows when the rows have per-heart values."""
+    """The filter box, the button that shows every column, and the paired comparison of two rows
+    when the rows have per-heart values."""
     tid = f"table-{index}"
+    n_more = len(hidden_columns(sec))
     parts = [f"<div class='tools'><label>filter <input class='filter' id='{tid}-filter' type='search' "
              f"placeholder='rows with any of these words, e.g. nuts oracle'></label>"
+             + (f" <button class='columns' id='{tid}-columns' type='button' aria-pressed='false'>"
+                f"show {n_more} more columns</button>" if n_more else "")
              + (" <span>+ in the first column: per-heart values</span>" if sec.details is not None else "")
              + "</div>"]
     if sec.details:
@@ -228,6 +248,7 @@ def _tools(sec: Section, index: int) -> str:
     return "".join(parts)
 
 
+HEADLINE = 8  # columns a table shows at first (its layout's order: the headline first); the rest on a click
 NOTE_CHARS = 80  # a row's notes longer than this show their first reason, the rest on demand
 
 

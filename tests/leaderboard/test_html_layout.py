@@ -55,3 +55,31 @@ def test_a_smoke_run_says_so_in_its_title():
 def test_note_summary_keeps_short_notes_and_escapes():
     assert note_summary("1x failed: <boom>") == "1x failed: &lt;boom&gt;"
     assert note_summary(LONG).startswith("<details class='note'><summary>2x geometry not scored")
+
+
+def test_a_wide_table_shows_its_headline_columns_and_the_rest_on_a_click(tmp_path, browser_page):
+    from shapeuq.publisher.html import HEADLINE
+
+    headers = ["rank", "method", "cells ok"] + [f"cd_{j} [mm] ↓" for j in range(30)] + ["notes"]
+    rows = [[str(i + 1), f"method-{i}", "4/4"] + [f"{10 * i + j:.3f}" for j in range(30)] + [LONG if i else ""]
+            for i in range(3)]
+    keys = [[i + 1, f"method-{i}", 4] + [float(10 * i + j) for j in range(30)] + [0] for i in range(3)]
+    sec = Section(title="Wide", headers=headers, rows=rows, sort_keys=keys, anchor="wide")
+    path = tmp_path / "wide.html"
+    path.write_text(render_html(page_title("default"), [sec], ["suite: default"]))
+    page = browser_page
+    page.goto(path.as_uri())
+    shown = lambda: page.eval_on_selector_all(  # noqa: E731
+        "#table-0 thead th", "hs => hs.filter(h => h.offsetParent !== null).map(h => h.textContent)")
+    assert shown() == headers[:HEADLINE] + ["notes"]  # the headline first, the notes last
+    width = lambda: page.eval_on_selector("#table-0", "t => t.getBoundingClientRect().width")  # noqa: E731
+    assert width() <= page.eval_on_selector("body", "b => b.clientWidth")  # fits the page
+    page.click("#table-0-columns")
+    assert shown() == headers and page.get_attribute("#table-0-columns", "aria-pressed") == "true"
+    assert width() > page.eval_on_selector("body", "b => b.clientWidth")  # all 34 columns do not
+    page.click("#table-0 thead th:nth-child(20)")  # a column behind the button sorts by its own keys
+    page.click("#table-0 thead th:nth-child(20)")
+    assert page.eval_on_selector_all("#table-0 tbody tr", "rs => rs.map(r => r.cells[1].textContent)") == [
+        "method-2", "method-1", "method-0"]
+    page.click("#table-0-columns")
+    assert shown() == headers[:HEADLINE] + ["notes"]
