@@ -101,35 +101,61 @@ def reliability(rows: list[dict]) -> dict[str, np.ndarray]:
     return groups
 
 
-def calibration_curves(rows: list[dict], out: Path, title: str, max_cols: int = 3) -> Path | None:
-    """Reliability diagrams, one panel per condition (never pooled): AC(q) against q per method
-    (mean over hearts), with a band over the hearts (the range of the per-heart curves) and the
-    ideal diagonal; colours follow the method across panels."""
-    panels = {c: reliability(rs) for c, rs in conditions(rows).items()}
-    panels = {c: g for c, g in panels.items() if g}
+def hearts_band(per_heart: np.ndarray, *, alpha: float = 0.05, n_boot: int = 2000,
+                seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Pointwise (1 - alpha) percentile-bootstrap interval of the mean curve over hearts: the hearts
+    (rows of `per_heart`, one curve each) are resampled with replacement, as `bootstrap_mean` resamples
+    a column's cells (same seed, same draws). NaN with fewer than two hearts."""
+    h = np.asarray(per_heart, dtype=np.float64)
+    if len(h) < 2:
+        return np.full(h.shape[1], np.nan), np.full(h.shape[1], np.nan)
+    idx = np.random.default_rng(seed).integers(0, len(h), size=(n_boot, len(h)))
+    means = h[idx].mean(axis=1)  # (n_boot, levels)
+    return np.quantile(means, alpha / 2, axis=0), np.quantile(means, 1 - alpha / 2, axis=0)
+
+
+def method_family(row: dict) -> str:
+    """The panel a row's curve goes in: its registered method (labelled variants together), or one
+    panel for the rows that know the truth."""
+    return "reference rows" if row.get("reference") else row["method"]
+
+
+def calibration_curves(rows: list[dict], out: Path, title: str, max_cols: int = 4) -> Path | None:
+    """Reliability diagrams, one panel per condition (never pooled) and method family: AC(q) against q
+    for each of the family's rows (mean over hearts) with a 95 % bootstrap band over the hearts and
+    the ideal diagonal; colours follow the row label across panels."""
+    panels = {}
+    for cond, rs in conditions(rows).items():
+        for family in dict.fromkeys(method_family(r) for r in rs):
+            groups = reliability([r for r in rs if method_family(r) == family])
+            if groups:
+                panels[(cond, family)] = groups
     if not panels:
         return None
     plt = pyplot()
     cols = min(len(panels), max_cols)
     nrows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(5.0 * cols, 4.6 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, cols, figsize=(3.9 * cols, 3.7 * nrows), squeeze=False)
     reference = {row_label(r) for r in rows if r.get("reference")}
-    colours = plt.get_cmap("tab20").colors  # one colour per method (tab10 repeats after ten)
-    methods = list(dict.fromkeys(m for g in panels.values() for m in g))
-    for ax, (cond, groups) in zip(axes.ravel(), panels.items()):
+    colours = plt.get_cmap("tab20").colors  # one colour per row label (tab10 repeats after ten)
+    labels = list(dict.fromkeys(m for g in panels.values() for m in g))
+    several = len({c for c, _ in panels}) > 1
+    for ax, ((cond, family), groups) in zip(axes.ravel(), panels.items()):
         ax.plot([0, 1], [0, 1], "k--", lw=1, label="ideal")
         for m, h in groups.items():
-            c = colours[methods.index(m) % len(colours)]
+            c = colours[labels.index(m) % len(colours)]
             ax.plot(LEVELS, h.mean(axis=0), marker="o", ms=3, lw=1.3, color=c,
                     ls=":" if m in reference else "-", label=f"{m} ({len(h)} hearts)")
-            if len(h) > 1:
-                ax.fill_between(LEVELS, h.min(axis=0), h.max(axis=0), color=c, alpha=0.15, lw=0)
+            lo, hi = hearts_band(h)
+            if np.all(np.isfinite(lo)):
+                ax.fill_between(LEVELS, lo, hi, color=c, alpha=0.18, lw=0)
         ax.set(xlabel="nominal level q", ylabel="achieved coverage AC(q)", xlim=(0, 1.02), ylim=(0, 1.02),
-               title=cond)
+               title=f"{cond} · {family}" if several else family)
         ax.legend(fontsize=6.5, loc="upper left")
     for extra in axes.ravel()[len(panels):]:
         extra.set_visible(False)
-    return save_figure(fig, out, f"{title}: reliability per condition (band: range over hearts)")
+    return save_figure(fig, out, f"{title}: reliability per condition and method "
+                                 "(band: 95 % bootstrap interval of the mean over hearts)")
 
 
 def ac_boxplots(rows: list[dict], out: Path, title: str, max_cols: int = 5) -> Path | None:
