@@ -74,11 +74,24 @@ def _faces_values(v: np.ndarray, f: np.ndarray, val: np.ndarray) -> tuple[np.nda
     return v[f], val[f].mean(axis=1)
 
 
+def colour_scales(views: list[SurfaceMap]) -> dict[tuple[str, str], float]:
+    """(heart, "std" | "error") -> the top of its colour scale: the 95th percentile of the values
+    of every view of that heart (all methods), so that each heart is coloured on its own range."""
+    scale = {}
+    for heart in dict.fromkeys(v.heart for v in views):
+        for k in ("std", "error"):
+            vals = np.concatenate([a for v in views if v.heart == heart for a in getattr(v, k)] or [np.zeros(1)])
+            scale[heart, k] = max(float(np.percentile(vals, 95)), 1e-6)
+    return scale
+
+
 def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_points: bool = False) -> Path:
     """One row of views per entry of `grid` (e.g. a method on two hearts); each view is drawn as
     [observed points,] mean surfaces coloured by predictive std, and by |error| (the true SDF at
-    the mean mesh's nodes). All std panels share one colour scale, all |error| panels another
-    (their 95th percentile), so colours compare across methods and hearts."""
+    the mean mesh's nodes), with the observed points drawn on them. Each heart has its own colour
+    scale per kind (the 95th percentile of its views), shared by the methods, so colours compare
+    across methods on one heart, and a healthy heart's 1 mm errors are not drowned by the 14 mm of
+    a pathological one."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,10 +100,7 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
 
     kinds = (["points"] if with_points else []) + ["std", "error"]
     views = [v for row in grid for v in row]
-    scale = {}
-    for k in ("std", "error"):
-        vals = np.concatenate([a for v in views for a in getattr(v, k)] or [np.zeros(1)])
-        scale[k] = max(float(np.percentile(vals, 95)), 1e-6)
+    scale = colour_scales(views)
     ncols = len(kinds) * max(len(row) for row in grid)
     fig = plt.figure(figsize=(3.3 * ncols + 0.4, 3.2 * len(grid) + 1.0))
     mappables = {}
@@ -110,11 +120,13 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
                                  "observed points", fontsize=8)
                 else:
                     cmap = plt.get_cmap("viridis" if kind == "std" else "magma")
-                    norm = matplotlib.colors.Normalize(0, scale[kind])
+                    norm = matplotlib.colors.Normalize(0, scale[view.heart, kind])
                     for v, f, val in zip(view.vertices, view.faces, getattr(view, kind)):
                         tris, fv = _faces_values(v, f, val)
                         ax.add_collection3d(Poly3DCollection(tris, facecolors=cmap(norm(fv)), edgecolors="none"))
-                    mappables[kind] = (jk, matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap))
+                    if view.points is not None and len(view.points):
+                        ax.scatter(*view.points.T, s=3, c="w", edgecolors="k", linewidths=0.3, depthshade=False)
+                    mappables[jv * len(kinds) + jk] = (kind, view.heart, matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap))
                     vals = getattr(view, kind)
                     mean = float(np.concatenate(vals).mean()) if vals else float("nan")
                     what = "predictive std" if kind == "std" else "|error|"
@@ -126,12 +138,10 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
                 ax.view_init(elev=15, azim=-60)
                 ax.set_axis_off()
     h = fig.get_figheight()
-    for kind, (jk, m) in mappables.items():
-        x0, w = ((jk + 0.15) / ncols, 0.7 / ncols) if ncols == len(kinds) else (
-            (0.1, 0.35) if kind == "std" else (0.55, 0.35))
-        cax = fig.add_axes([x0, 0.45 / h, w, 0.06 / h])
+    for column, (kind, heart, m) in mappables.items():  # one scale per heart and kind, under its column
+        cax = fig.add_axes([(column + 0.15) / ncols, 0.45 / h, 0.7 / ncols, 0.06 / h])
         fig.colorbar(m, cax=cax, orientation="horizontal",
-                     label=("predictive std" if kind == "std" else "|true SDF| at the mean mesh") + " [mm]")
+                     label=("std" if kind == "std" else "|true SDF| at mean mesh") + f" [mm], {heart.split(' ')[0]}")
     fig.suptitle(title, fontsize=9, y=0.995)
     fig.subplots_adjust(left=0.01, right=0.99, top=1 - 0.6 / h, bottom=0.75 / h, wspace=0.02, hspace=0.15)
     out = Path(out)
