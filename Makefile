@@ -21,9 +21,10 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow -q
 
+# publishes whatever the run stored, then exits with the run's status (3: some cells failed or timed out)
 bench: $(STAMP)
-	$(VENV)/bin/shapeuq run default --jobs $(JOBS)
-	$(VENV)/bin/shapeuq publish --suite default
+	@$(VENV)/bin/shapeuq run default --jobs $(JOBS); rc=$$?; \
+	  $(VENV)/bin/shapeuq publish --suite default && exit $$rc
 
 publish: $(STAMP)
 	$(VENV)/bin/shapeuq publish --suite default --into-repo
