@@ -93,6 +93,8 @@ MESH_RESOLUTION = 64
 CALIBRATION_POINTS = 500
 MESH = {"resolution": MESH_RESOLUTION}
 CAL = {"resolution": MESH_RESOLUTION, "max_points": CALIBRATION_POINTS}
+# the headline calibration: points of the true surfaces and their band, the same for every method
+TRUTH_POINTS = {"max_points": CALIBRATION_POINTS}
 REFERENCE_NOTE = ("Rows marked (reference) know the ground truth: `oracle` is calibrated by construction, "
                   "`overconfident` has the same mean and a std divided by 4, `error-oracle`'s std is its own "
                   "true error (AUSE 0, Spearman 1 by construction, yet not calibrated).")

@@ -11,7 +11,8 @@ import numpy as np
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.status import Status
 from shapeuq.core.types import ObservationError
-from shapeuq.experiments.base import CAL, CALIBRATION_POINTS, MESH, REFERENCE_NOTE, Experiment, Presentation, register
+from shapeuq.experiments.base import (CAL, CALIBRATION_POINTS, MESH, REFERENCE_NOTE, TRUTH_POINTS, Experiment, Presentation,
+                                      register)
 from shapeuq.publisher.figures import ac_boxplots_by_condition
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
@@ -76,12 +77,13 @@ def baselines_finding(rows) -> Finding:
 BASELINES = register(Experiment(
     name="baselines",
     description="Fig. 4: SPSR and BSSD (oracle/estimated normals) against the DeepSDF samplers",
-    metrics=("calibration", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost", "volumes"),
-    metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL, "calibration_distance": CAL},
+    metrics=("calibration", "calibration_truth", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost", "volumes"),
+    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL, "calibration_distance": CAL},
     show=Presentation(
         "Baselines (the paper's Fig. 4)",
-        ("ece", "ece_dist", "crps_mm", "crps_dist_mm", "sharpness90_mm", "cd_mm", "hd_mm", "ece_on_spsr_nodes", "runtime_s"),
-        "ece",
+        ("ece_truth", "crps_truth_mm", "ece", "ece_dist", "crps_mm", "crps_dist_mm", "sharpness90_mm", "cd_mm", "hd_mm",
+         "ece_on_spsr_nodes", "runtime_s"),
+        "ece_truth",
         (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE,
          "SPSR and BSSD need oriented normals (oracle or estimated with open3d); neither implicit is a "
          "distance: ece/crps score the raw implicit and its std (as the paper does), ece_dist/crps_dist divide "

@@ -3,7 +3,7 @@ AUSE say where the reconstruction is less reliable?"""
 
 from __future__ import annotations
 
-from shapeuq.experiments.base import CAL, MESH, Experiment, Presentation, healthy, label_means, ok_rows, register
+from shapeuq.experiments.base import CAL, MESH, TRUTH_POINTS, Experiment, Presentation, healthy, label_means, ok_rows, register
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
 from shapeuq.publisher.volumes import volume_extras
@@ -41,12 +41,13 @@ OOD = register(Experiment(
     name="ood",
     description=("out of distribution: the same observation model on healthy and pathological test hearts; "
                  "do the std and the AUSE say where the reconstruction is less reliable?"),
-    metrics=("calibration", "localisation", "geometry", "cost", "volumes"),
-    metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL},
+    metrics=("calibration", "calibration_truth", "localisation", "geometry", "cost", "volumes"),
+    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL},
     show=Presentation(
         "Out of distribution: pathological hearts",
-        ("ece", "mean_std_mm", "ause", "ause_const", "spearman_std_err", "crps_mm", "cd_mm", "runtime_s"),
-        "ece",
+        ("ece_truth", "ece", "mean_std_mm", "ause", "ause_const", "spearman_std_err", "crps_truth_mm", "cd_mm",
+         "runtime_s"),
+        "ece_truth",
         (CALIBRATION_NOTE, GEOMETRY_NOTE, "The findings compare each method's std, CRPS and AUSE here with "
                                           "its rows on the healthy hearts (the samplers experiment's, same "
                                           "observation model, when this suite's ood experiment has no healthy hearts)."),

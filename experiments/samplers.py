@@ -9,7 +9,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from shapeuq.experiments.base import (CAL, DEEPSDF, MESH, REFERENCE_NOTE, SAMPLERS, Experiment, Presentation,
+from shapeuq.experiments.base import (CAL, DEEPSDF, MESH, REFERENCE_NOTE, SAMPLERS, TRUTH_POINTS, Experiment, Presentation,
                                       label_means, ok_rows, register)
 from shapeuq.publisher.figures import ac_boxplots_by_condition
 from shapeuq.publisher.findings import Finding
@@ -64,13 +64,13 @@ def localisation_finding(rows) -> Finding:
 SAMPLERS_EXPERIMENT = register(Experiment(
     name="samplers",
     description="Fig. 2: Laplace, HMC and NUTS on Pyro and NumPyro; AC over 20 levels, ECE, CRPS, sharpness",
-    metrics=("calibration", "localisation", "geometry", "sampling", "cost", "volumes"),
-    metric_options={"geometry": MESH, "calibration": CAL, "localisation": CAL},
+    metrics=("calibration", "calibration_truth", "localisation", "geometry", "sampling", "cost", "volumes"),
+    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL},
     show=Presentation(
         "Samplers (the paper's Fig. 2)",
-        ("ece", "crps_mm", "sharpness90_mm", "mean_std_mm", "rhat_max", "ess_bulk_min", "ess_tail_min",
-         "ess_bulk_at_cap", "cd_mm", "runtime_s"),
-        "ece", (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE),
+        ("ece_truth", "crps_truth_mm", "ece_band", "ece", "sharpness90_truth_mm", "mean_std_mm", "rhat_max",
+         "ess_bulk_min", "ess_tail_min", "ess_bulk_at_cap", "cd_mm", "runtime_s"),
+        "ece_truth", (CALIBRATION_NOTE, GEOMETRY_NOTE, REFERENCE_NOTE),
         "Laplace (multimodal), HMC and NUTS on Pyro and NumPyro, on the same observations.",
         figures=(ac_boxplots_by_condition,),
         findings=(samplers_finding, localisation_finding),

@@ -254,3 +254,27 @@ def calibration_distance(shape, observation, reconstruction, **options) -> dict[
         converted.share_meshes(reconstruction)  # same fields, same level sets: mesh them once
     out = calibration(shape, observation, converted, **options)
     return {"ece_dist": out["ece"], "crps_dist_mm": out["crps_mm"], "sharpness90_dist_mm": out["sharpness90_mm"]}
+
+
+TRUTH_SETS = {"truth": "gt_surface", "band": "gt_band"}
+
+
+@metric("calibration_truth", columns=[
+    MetricSpec(f"{c}_{tag}{unit and '_' + unit}", unit, direction, f"{doc} on {where}")
+    for tag, where in (("truth", "area-uniform points of the true surfaces"),
+                       ("band", "points within band_mm of the true surfaces"))
+    for c, unit, direction, doc in (("ece", "", "lower", "ECE"), ("crps", "mm", "lower", "CRPS"),
+                                    ("sharpness90", "mm", "lower", "mean width of the central 90% interval"),
+                                    ("ac90", "", "target:0.9", "achieved coverage of the central 90% interval"))])
+def calibration_truth(shape, observation, reconstruction, *, band_mm: float = 2.0,
+                      max_points: int | None = DEFAULT_MAX_POINTS, seed: int = 0) -> dict[str, float]:
+    """The headline calibration: scored on points that depend on the heart only, never on the method
+    (the true surfaces, `_truth`, and the band around them, `_band`), so that every method of a cell
+    is judged on the same points and a surface a method failed to mesh is still scored."""
+    out: dict[str, float] = {}
+    for tag, points in TRUTH_SETS.items():
+        got = calibration(shape, observation, reconstruction, points=points, band_mm=band_mm,
+                          max_points=max_points, seed=seed)
+        out.update({f"ece_{tag}": got["ece"], f"crps_{tag}_mm": got["crps_mm"],
+                    f"sharpness90_{tag}_mm": got["sharpness90_mm"], f"ac90_{tag}": got[level_column(0.9)]})
+    return out

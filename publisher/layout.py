@@ -21,7 +21,10 @@ GEOMETRY_NOTE = ("CD: Chamfer distance, unsquared and symmetric (mean of the two
 CALIBRATION_NOTE = ("AC/ECE: the paper's eq. (12)-(13) over 20 levels q = 0.05..1.00, on the nodes of each "
                     "method's own mean/MAP mesh; CRPS in mm (fair sample estimator, Gaussian closed form); "
                     "sharpness90: mean width of the central 90% interval. A point estimate (MAP) has zero "
-                    "spread, so its ECE is large by construction: it scores geometry, not calibration.")
+                    "spread, so its ECE is large by construction: it scores geometry, not calibration. "
+                    "ece_truth, crps_truth, sharpness90_truth and ece_band score the same on points that do not "
+                    "depend on the method (area-uniform points of the true surfaces; the 2 mm band around "
+                    "them), so every row of a cell is judged on the same points; where shown, the rank uses them.")
 
 
 @dataclass(frozen=True)

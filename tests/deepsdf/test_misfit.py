@@ -146,7 +146,7 @@ scenario = "surface_points"
         return {c.method_label: (c.key, c.inputs) for c in load_suite(str(tmp_path / "s.toml")).cells}
 
     before = keys()
-    assert before["laplace"][1] == {"misfit_sha256": "missing"} and before["plain"][1] == {}
+    assert before["laplace"][1]["misfit_sha256"] == "missing" and "misfit_sha256" not in before["plain"][1]
     mf.save_models(ckpt, {mf.model_key("laplace", _Params()): mf.MisfitModel(np.zeros(mf.N_THETA))})
     after = keys()
     assert after["laplace"][0] != before["laplace"][0] and after["plain"][0] == before["plain"][0]

@@ -8,7 +8,8 @@ import pytest
 from shapeuq.runners.store import Store
 from shapeuq.runners.suite import load_suite
 
-EXPERIMENTS = ("sparsity", "samplers", "cost", "multichamber", "baselines", "noise", "wellspecified")
+EXPERIMENTS = ("sparsity", "samplers", "cost", "multichamber", "baselines", "noise", "wellspecified", "real",
+               "heldout-check")
 
 
 def test_every_experiment_and_method_ran(smoke_results):
