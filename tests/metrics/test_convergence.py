@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from shapeuq.core.types import Predictive, Reconstruction
 from shapeuq.metrics.convergence import (ESS_BULK_MIN, RHAT_MAX, chain_diagnostics, ess_cap, ess_tail,
-                                         fraction_at_cap, is_unconverged, tree_depth_saturation,
+                                         fraction_at_cap, tree_depth_saturation,
                                          unconverged_reason)
-from shapeuq.metrics.sampling import ess_bulk, rhat, sampling
+from shapeuq.metrics.sampling import ess_bulk, rhat
 
 
 def ar1(rng, phi, chains, draws, dims=1):
@@ -131,27 +130,3 @@ def test_unconverged_chains_are_flagged_with_the_reason():
     assert "3 divergent transitions" == unconverged_reason({**ok, "divergences": 3.0})
     one_chain = chain_diagnostics(rng.standard_normal((1, 4000, 2)))
     assert "fewer than 2 chains" in unconverged_reason(one_chain)
-
-
-class _Rec(Reconstruction):
-    def _predictive(self, points, surface):
-        return Predictive.point(np.zeros(len(points)))
-
-    def _mesh(self, surface, resolution):
-        raise ValueError("no mesh")
-
-
-def test_sampling_metric_gives_the_verdict_for_mcmc_cells_only():
-    rng = np.random.default_rng(6)
-    good = rng.standard_normal((4, 1000, 3)).astype(np.float32)
-    mcmc = sampling(None, None, _Rec((0,), diagnostics={"divergences": 0, "tree_depth_saturation": 0.25},
-                                    artifacts={"latent_samples": good}))
-    assert mcmc["converged"] == 1.0 and mcmc["tree_depth_saturation"] == 0.25 and not is_unconverged(mcmc)
-    assert mcmc["ess_tail_min"] == pytest.approx(ess_tail(good).min())
-    # zeta^2 stuck in one chain: the cell is unconverged although the latents mixed
-    zeta2 = np.abs(rng.standard_normal((4, 1000))) + np.array([0.0, 0.0, 0.0, 5.0])[:, None]
-    noisy = sampling(None, None, _Rec((0,), diagnostics={"divergences": 0},
-                                     artifacts={"latent_samples": good, "zeta2_samples": zeta2}))
-    assert noisy["converged"] == 0.0 and is_unconverged(noisy) and "R-hat" in unconverged_reason(noisy)
-    iid = sampling(None, None, _Rec((0,), artifacts={"latent_samples": good[:1]}))  # e.g. Laplace
-    assert "converged" not in iid and not is_unconverged(iid)

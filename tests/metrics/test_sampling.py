@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from shapeuq.core.types import ObservationError, Predictive, Reconstruction
+from shapeuq.metrics.convergence import ess_tail, is_unconverged, unconverged_reason
 from shapeuq.metrics.sampling import cost, ess_bulk, rhat, sampling
 
 
@@ -92,3 +93,19 @@ def test_cost_metric_reports_present_diagnostics_only():
     assert out == {"grad_evals": 20.0}  # runtime_s is the cell's own column
     with pytest.raises(ObservationError):
         cost(None, None, _Rec((0,)))
+
+
+def test_sampling_metric_gives_the_verdict_for_mcmc_cells_only():
+    rng = np.random.default_rng(6)
+    good = rng.standard_normal((4, 1000, 3)).astype(np.float32)
+    mcmc = sampling(None, None, _Rec((0,), diagnostics={"divergences": 0, "tree_depth_saturation": 0.25},
+                                    artifacts={"latent_samples": good}))
+    assert mcmc["converged"] == 1.0 and mcmc["tree_depth_saturation"] == 0.25 and not is_unconverged(mcmc)
+    assert mcmc["ess_tail_min"] == pytest.approx(ess_tail(good).min())
+    # zeta^2 stuck in one chain: the cell is unconverged although the latents mixed
+    zeta2 = np.abs(rng.standard_normal((4, 1000))) + np.array([0.0, 0.0, 0.0, 5.0])[:, None]
+    noisy = sampling(None, None, _Rec((0,), diagnostics={"divergences": 0},
+                                     artifacts={"latent_samples": good, "zeta2_samples": zeta2}))
+    assert noisy["converged"] == 0.0 and is_unconverged(noisy) and "R-hat" in unconverged_reason(noisy)
+    iid = sampling(None, None, _Rec((0,), artifacts={"latent_samples": good[:1]}))  # e.g. Laplace
+    assert "converged" not in iid and not is_unconverged(iid)
