@@ -28,7 +28,8 @@ class Presentation:
     figures: fn(ok_rows, out_dir, experiment, load_array) -> Path | list[Path] | None, each drawn
         beside the reliability diagrams that every experiment gets.
     findings: fn(rows) -> publisher.findings.Finding, a claim checked on the published rows.
-    extras: fn(rows, tables, fig_dir) -> list[Path], e.g. tables pooled across cells.
+    extras: fn(rows, tables, fig_dir, store) -> list[Path], e.g. tables pooled across cells (`store`:
+        the open results store, for arrays such as posterior draws).
     surface_maps: draw each method's refitted mean surfaces coloured by std and |error|
         (`shapeuq publish`) for the first condition whose scenario label contains this text
         ("" = the first condition); None draws none.

@@ -141,7 +141,7 @@ def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
     return save_figure(fig, out)
 
 
-def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None) -> list[Path]:
+def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None, store=None) -> list[Path]:
     """The control experiment's `extras`: its pooled scores under its own table, the control beside
     the hearts under the samplers' table, and the SBC rank histograms."""
     summary = control_summary(rows)

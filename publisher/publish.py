@@ -350,13 +350,13 @@ def _figures(exp: str, rows: list[dict], out: Path, load) -> list[Path]:
     return [p for p in made if p is not None]
 
 
-def _extras(tables: dict[str, Table], rows: list[dict], fig_dir: Path | None) -> dict[str, list[Path]]:
+def _extras(tables: dict[str, Table], rows: list[dict], fig_dir: Path | None, store: Store) -> dict[str, list[Path]]:
     """What the experiments' `extras` add (tables pooled across cells, their figures), per experiment."""
     out: dict[str, list[Path]] = {}
     for exp in tables:
         show = presentation(exp)
         for extra in (show.extras if show is not None else ()):
-            out.setdefault(exp, []).extend(extra(rows, tables, fig_dir))
+            out.setdefault(exp, []).extend(extra(rows, tables, fig_dir, store))
     return out
 
 
@@ -440,10 +440,10 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
             fig_dir.mkdir(parents=True, exist_ok=True)
             for exp in tables:
                 made[exp] = _figures(exp, [r for r in rows if r["experiment"] == exp], fig_dir, store.load_array)
-    if not tables:
-        raise ValueError(f"no results to publish in {results}; run `shapeuq run SUITE` first")
-    for exp, paths in _extras(tables, rows, fig_dir if figures else None).items():
-        made.setdefault(exp, []).extend(paths)
+        if not tables:
+            raise ValueError(f"no results to publish in {results}; run `shapeuq run SUITE` first")
+        for exp, paths in _extras(tables, rows, fig_dir if figures else None, store).items():
+            made.setdefault(exp, []).extend(paths)
     out_dir.mkdir(parents=True, exist_ok=True)
     for exp, paths in (extra_figures or {}).items():
         if exp in tables:

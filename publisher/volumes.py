@@ -97,7 +97,7 @@ def volume_extras(experiment: str):
     """A Presentation extra for `experiment`: its volume table below its headline table, and one
     interval figure per condition (under `fig_dir`, when figures are drawn)."""
 
-    def extra(rows: list[dict], tables: dict, fig_dir: Path | None) -> list[Path]:
+    def extra(rows: list[dict], tables: dict, fig_dir: Path | None, store=None) -> list[Path]:
         table = tables.get(experiment)
         ok = [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK]
         lines = volume_markdown(ok, experiment)
