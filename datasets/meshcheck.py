@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shapeuq.datasets.geometry import face_normals, triangle_areas
+from shapeuq.datasets.triangles import face_normals, triangle_areas
 
 
 def unique_edges(faces: np.ndarray) -> np.ndarray:

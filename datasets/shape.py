@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core.types import SURFACES, surface_index
-from shapeuq.datasets.geometry import barycentric, closest_point_on_triangles, sample_surface, triangle_areas
+from shapeuq.datasets.triangles import barycentric, closest_point_on_triangles, sample_surface, triangle_areas
 
 # Rays per query that vote on inside/outside; an odd number > 1 guards against a ray that
 # grazes an edge or vertex flipping a sign.

@@ -170,7 +170,7 @@ def _recorded(shape: Shape, rng: np.random.Generator, surfaces: list[int], max_p
 
 
 def _true_normals(shape: Shape, points: np.ndarray, s: int) -> np.ndarray:
-    from shapeuq.datasets.geometry import face_normals
+    from shapeuq.datasets.triangles import face_normals
 
     _, tri = shape.closest_points(points, s)
     v, f = shape.mesh(s)

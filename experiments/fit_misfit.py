@@ -8,7 +8,7 @@ posterior is sharp and whose mean follows the data: the field then carries the m
 "latent") on sparse observations (100 points on the four surfaces, and 100 LV points) of the cohort's `val` hearts, which neither train
 the atlas nor are tested, through the ordinary runner (resumable, results in their own store),
 collects the per-point residuals and features of the `misfit_data` metric, fits one
-`methods.deepsdf.misfit.MisfitModel` per method by maximum likelihood and writes them beside the
+`methods.deepsdf.misfit_model.MisfitModel` per method by maximum likelihood and writes them beside the
 atlas checkpoint (`<atlas>.misfit.json`) with their provenance.
 """
 
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     from shapeuq.core.registry import METHODS as REGISTRY
     from shapeuq.core.types import MethodUnavailable
     from shapeuq.methods.deepsdf.atlas import load_atlas
-    from shapeuq.methods.deepsdf.misfit import fit_misfit, model_key, normalised, save_models
+    from shapeuq.methods.deepsdf.misfit_model import fit_misfit, model_key, normalised, save_models
     from shapeuq.runners.execute import run_plan
     from shapeuq.runners.discovery import discover
     from shapeuq.runners.store import Store

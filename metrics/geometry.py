@@ -17,8 +17,8 @@ import numpy as np
 from shapeuq.core import salts
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.types import SURFACES, ObservationError
-from shapeuq.datasets import geometry as geo
-from shapeuq.datasets.geometry import closest_point_on_triangles, face_normals, triangle_areas  # noqa: F401
+from shapeuq.datasets import triangles
+from shapeuq.datasets.triangles import closest_point_on_triangles, face_normals, triangle_areas  # noqa: F401
 
 DEFAULT_N_POINTS = 30_000
 
@@ -46,14 +46,14 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, rng: np.rand
                    *, return_faces: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """n points (n, 3) uniformly distributed by area on a triangle mesh (and their face indices).
 
-    `datasets.geometry.sample_surface` with the folded barycentric trick (u + v <= 1), after
+    `datasets.triangles.sample_surface` with the folded barycentric trick (u + v <= 1), after
     checking the mesh; an empty or zero-area mesh raises EmptyMeshError.
     """
     v, f = check_mesh(vertices, faces, "mesh to sample")
     if n < 1:
         raise ValueError(f"n (number of surface samples) must be >= 1, got {n}")
     try:
-        points, tri = geo.sample_surface(v, f, n, rng, scheme="fold")
+        points, tri = triangles.sample_surface(v, f, n, rng, scheme="fold")
     except ValueError as exc:
         raise EmptyMeshError(str(exc)) from None
     return (points, tri) if return_faces else points

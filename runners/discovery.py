@@ -30,7 +30,7 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.metrics.sampling",
     "shapeuq.metrics.certainty",
     "shapeuq.metrics.control",
-    "shapeuq.metrics.misfit",
+    "shapeuq.metrics.misfit_data",
     "shapeuq.metrics.volumes",
     "shapeuq.methods.references",
     "shapeuq.methods.deepsdf.map_method",

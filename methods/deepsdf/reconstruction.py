@@ -73,7 +73,7 @@ class LatentReconstruction(Reconstruction):
             scale = np.sqrt(self.noise_var)[:, None]
         else:
             from shapeuq.datasets.shape import nearest_distance
-            from shapeuq.methods.deepsdf.misfit import normalised
+            from shapeuq.methods.deepsdf.misfit_model import normalised
 
             model, obs = self.misfit
             std = sdf.std(axis=0, ddof=1) if len(sdf) > 1 else np.zeros(sdf.shape[1])
@@ -92,7 +92,7 @@ class LatentReconstruction(Reconstruction):
     def _fit_rms(self) -> float:
         """rho of the misfit model: RMS residual of the posterior mean at the observed points (cached)."""
         if self._rho is None:
-            from shapeuq.methods.deepsdf.misfit import fit_residual_rms
+            from shapeuq.methods.deepsdf.misfit_model import fit_residual_rms
 
             obs = self.misfit[1]
             values = self.atlas.sdf_mm_numpy(obs.points, self.z_samples).astype(np.float64)  # (S, K, 4)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from shapeuq.core.types import MethodUnavailable, Observation
-from shapeuq.methods.deepsdf import misfit as mf
+from shapeuq.methods.deepsdf import misfit_model as mf
 
 
 def _synthetic(theta, n=30000, seed=0):

@@ -57,7 +57,7 @@ def test_misfit_predictive_widens_the_latent_one(fitted):
     method.check(obs, ctx)
     wide = method.run(obs, ctx)
     from shapeuq.datasets.shape import nearest_distance
-    from shapeuq.methods.deepsdf.misfit import fit_residual_rms, load_model, model_key, normalised
+    from shapeuq.methods.deepsdf.misfit_model import fit_residual_rms, load_model, model_key, normalised
 
     pts = shape.vertices[2][::20]
     lat, mis = plain.predictive(pts, 2), wide.predictive(pts, 2)

@@ -1,9 +1,9 @@
-"""datasets.geometry: both sampling schemes are area-uniform, the closest point is the brute-force one."""
+"""datasets.triangles: both sampling schemes are area-uniform, the closest point is the brute-force one."""
 
 import numpy as np
 import pytest
 
-from shapeuq.datasets.geometry import (
+from shapeuq.datasets.triangles import (
     barycentric, closest_point_on_triangles, face_normals, sample_surface, triangle_areas,
 )
 

@@ -3,7 +3,7 @@
 `misfit_data` returns, at the `calibration` metric's evaluation points (same options, same
 points), the residual truth - mean, the predictive std, the distance to the nearest observed
 point, the surface index, the point itself (mm) and the fit's RMS residual at the observed points, as per-point arrays (stored as the cell's artifacts); `shapeuq
-fit-misfit` reads them back from the validation runs and fits `methods.deepsdf.misfit`.
+fit-misfit` reads them back from the validation runs and fits `methods.deepsdf.misfit_model`.
 """
 
 from __future__ import annotations
