@@ -18,7 +18,7 @@ from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
 from shapeuq.publisher.volumes import volume_extras
 
-BASELINE_METHODS = ("spsr", "bssd", "spsr-dist", "bssd-dist")
+BASELINE_METHODS = ("spsr", "bssd", "spsr-dist", "bssd-dist", "geospsr")  # the methods that need normals
 
 
 @metric("spsr_nodes", columns=[
@@ -58,19 +58,29 @@ def spsr_nodes(shape, observation, reconstruction, *, grid: int = 32, max_points
 
 
 def baselines_finding(rows) -> Finding:
-    """The baselines refuse observations without normals and leave an unobserved chamber uncovered."""
+    """The baselines cover only the chambers they observe, and refuse an observation without normals
+    wherever the suite gives them one (in any experiment). A suite that gives them none (the default
+    suite schedules them only with oracle or estimated normals) tests the coverage part alone, and
+    the evidence says so."""
     claim = "the baselines need normals and cannot cover an unobserved chamber"
     base = [r for r in rows if r["method"] in BASELINE_METHODS]
     if not base:
         return Finding("baselines", claim, "not enough cells", "no baseline cell in the store")
-    refused = [r for r in base if r["status"] == Status.SKIPPED and "normals" in (r["error"] or "")]
-    ok = [r for r in base if r["status"] == Status.OK]
-    lv_only = [r for r in ok if r["scenario"] in ("lv_only", "sparsity")]
-    uncovered = [r for r in lv_only if "cd_rv_endo_mm" not in r["metrics"]]
-    parts = [f"{len(refused)} cells without normals were refused before any work"]
+    offered = [r for r in base if (r.get("scenario_params") or {}).get("normals", "none") == "none"]
+    refused = [r for r in offered if r["status"] == Status.SKIPPED and "normals" in (r["error"] or "")]
+    lv_only = [r for r in base if r["status"] == Status.OK and r["scenario"] in ("lv_only", "sparsity")]
+    uncovered = [r for r in lv_only if not any(f"cd_{s}_mm" in r["metrics"] for s in ("rv_endo", "rv_epi"))]
+    if not offered and not lv_only:
+        return Finding("baselines", claim, "not enough cells",
+                       "no baseline cell without normals and none on an LV-only observation")
+    if not offered:  # the claim is what these rows can test
+        claim = "the baselines cannot cover an unobserved chamber"
+    parts = ([f"{len(refused)}/{len(offered)} cells without normals were refused before any work"] if offered else
+             ["no cell of this suite gives a baseline an observation without normals (every baseline cell has "
+              "oracle or estimated normals), so the refusal is not tested here"])
     if lv_only:
         parts.append(f"{len(uncovered)}/{len(lv_only)} LV-only cells leave the RV uncovered (no RV metrics)")
-    verdict = "agrees" if refused and (not lv_only or len(uncovered) == len(lv_only)) else "disagrees"
+    verdict = "agrees" if len(refused) == len(offered) and len(uncovered) == len(lv_only) else "disagrees"
     return Finding("baselines", claim, verdict, "; ".join(parts) + ".")
 
 

@@ -2,14 +2,15 @@
 
 Each experiment declares its checks in its `Presentation.findings`; a check returns a `Finding`:
 the claim, whether our rows support it, and the numbers behind it (a check with too few cells says
-so instead of guessing). `findings(rows)` collects the checks of the experiments that have rows;
-`write_findings_block` puts them into a README between two markers.
+so instead of guessing). `findings(rows)` collects the checks of the experiments that have rows and
+gives no verdict from fewer than `MIN_HEARTS` hearts (a smoke run's one heart); `write_findings_block`
+puts them into a README between two markers.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from shapeuq.metrics.convergence import is_unconverged
@@ -20,21 +21,43 @@ from shapeuq.publisher.layout import presentation
 class Finding:
     experiment: str
     claim: str
-    verdict: str  # "agrees" | "disagrees" | "not enough cells"
+    verdict: str  # "agrees" | "partly agrees" | "disagrees" | "not enough cells" | "not enough hearts (n=k)"
     evidence: str
 
     def markdown(self) -> str:
         return f"- **{self.experiment}** — {self.claim}: **{self.verdict}**. {self.evidence}"
 
 
+MIN_HEARTS = 3  # a verdict needs the ok cells of the declaring experiment on at least this many hearts
+NO_VERDICT = ("not enough cells",)
+
+
+def hearts_of(rows, experiment: str) -> list[str]:
+    """The distinct hearts (shapes) of the experiment's `ok` rows, in row order."""
+    return list(dict.fromkeys(r["shape"] for r in rows if r["experiment"] == experiment and r["status"] == "ok"))
+
+
+def too_few_hearts(found: Finding, hearts: list[str]) -> Finding:
+    """`found` without its verdict when it rests on fewer than MIN_HEARTS hearts: the verdict says
+    how many there are, and the evidence keeps the numbers and what the check said of them."""
+    if len(hearts) >= MIN_HEARTS or found.verdict in NO_VERDICT:
+        return found
+    return replace(found, verdict=f"not enough hearts (n={len(hearts)})",
+                   evidence=(f"{len(hearts)} heart{'s' if len(hearts) != 1 else ''} ({', '.join(hearts) or 'none'}); "
+                             f"a verdict needs {MIN_HEARTS}. On these rows alone the check reads "
+                             f"'{found.verdict}': {found.evidence}"))
+
+
 def findings(rows) -> list[Finding]:
     """The checks that the experiments with rows declare (their `Presentation.findings`), in row order.
-    Unconverged MCMC cells (`metrics.convergence`) never enter a finding: the checks see the others."""
+    Unconverged MCMC cells (`metrics.convergence`) never enter a finding: the checks see the others.
+    A check whose experiment has ok cells on fewer than MIN_HEARTS hearts gives no verdict."""
     rows = [r for r in rows if not is_unconverged(r.get("metrics") or {})]
     out = []
     for exp in dict.fromkeys(r["experiment"] for r in rows):
         show = presentation(exp)
-        out += [check(rows) for check in (show.findings if show is not None else ())]
+        hearts = hearts_of(rows, exp)
+        out += [too_few_hearts(check(rows), hearts) for check in (show.findings if show is not None else ())]
     return out
 
 

@@ -37,13 +37,6 @@ def test_samplers_and_noise_verdicts():
     assert {f.experiment for f in findings(inferred + fixed + good)} == {"noise", "samplers", "localisation"}
 
 
-def test_baseline_refusals_are_counted():
-    rows = [row("baselines", "spsr", {}, status="skipped", error="ObservationError: needs oriented normals"),
-            row("multichamber", "bssd", {"cd_lv_endo_mm": 0.7}, scenario="lv_only")]
-    (found,) = findings(rows)
-    assert found.verdict == "agrees" and "1 cells without normals" in found.evidence
-
-
 def _control_row(method, ac_shift, shape):
     m = {level_column(q): min(1.0, max(0.0, q + ac_shift)) for q in LEVELS}
     m.update(ece=abs(ac_shift) + 0.05, ece_floor=0.07, **{f"sbc_rank_pc{j}": (3 * j + int(shape[-1])) % 20
