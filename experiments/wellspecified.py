@@ -7,13 +7,15 @@ replicates pooled (mean AC(q) over cells, then ECE), the mean single-replicate E
 Carlo floor (`ece_floor`), the ECE near the surfaces and the SBC ranks' uniformity test.
 `beside_hearts` puts each sampler's pooled control ECE next to its ECE on the hearts (the
 `samplers` experiment's rows of the same method: paper likelihood, noise model, misfit
-predictive). `sbc_histograms` draws the rank histograms.
+predictive). `sbc_histograms` draws, per method, the rank histogram of each prior direction pooled
+over the replicates, with the uniform expectation and its 99 % binomial band (`uniform_band`).
 """
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +43,7 @@ class ControlRow:
     sbc_p: float | None
     coverage_excess: float | None = None  # mean over replicates (0 when calibrated)
     coverage_p: float | None = None  # t-test over replicates that it is 0
+    direction_ranks: dict[int, np.ndarray] = field(default_factory=dict)  # direction j (1..) -> its ranks over replicates
 
 
 def _mean(xs) -> float | None:
@@ -59,6 +62,8 @@ def control_summary(rows: list[dict]) -> list[ControlRow]:
         ac = np.array([[r["metrics"][level_column(q)] for q in LEVELS] for r in rs])
         ranks = np.array([r["metrics"][f"sbc_rank_pc{j + 1}"] for r in rs for j in range(SBC_DIRECTIONS)
                           if f"sbc_rank_pc{j + 1}" in r["metrics"]], dtype=int)
+        by_direction = {j: np.array([r["metrics"][f"sbc_rank_pc{j}"] for r in rs if f"sbc_rank_pc{j}" in r["metrics"]],
+                                    dtype=int) for j in range(1, SBC_DIRECTIONS + 1)}
         excess = [r["metrics"]["coverage_excess"] for r in rs if "coverage_excess" in r["metrics"]]
         coverage = expected_coverage_test(excess) if len(excess) >= 3 else (None, None)
         out.append(ControlRow(
@@ -66,7 +71,8 @@ def control_summary(rows: list[dict]) -> list[ControlRow]:
             mean_ece=float(np.mean([r["metrics"]["ece"] for r in rs])),
             floor=_mean(r["metrics"].get("ece_floor") for r in rs), ece_near=_mean(r["metrics"].get("ece_near") for r in rs),
             ranks=ranks, sbc_p=sbc_uniformity(ranks)[1] if len(ranks) else None,
-            coverage_excess=coverage[0], coverage_p=coverage[1]))
+            coverage_excess=coverage[0], coverage_p=coverage[1],
+            direction_ranks={j: v for j, v in by_direction.items() if len(v)}))
     return out
 
 
@@ -115,30 +121,73 @@ def beside_hearts(rows: list[dict], summary: list[ControlRow]) -> list[str]:
     return lines
 
 
-def sbc_histograms(summary: list[ControlRow], out: Path) -> Path | None:
-    """One rank histogram per method (ranks 0..L in SBC_BINS bins) with the uniform expectation and its 95% band."""
-    shown = [c for c in summary if len(c.ranks)]
-    if not shown:
-        return None
-    from scipy.stats import binom
+SBC_BAND = 0.99  # the band drawn around the uniform expectation of each bin
 
-    from shapeuq.publisher.figures import pyplot, save_figure
 
-    plt = pyplot()
+def binomial_quantile(n: int, p: float, q: float) -> int:
+    """The q-quantile of Binomial(n, p): the smallest k with P(X <= k) >= q (exact pmf sums in log space)."""
+    if not (0 <= p <= 1 and 0 <= q <= 1) or n < 0:
+        raise ValueError(f"binomial_quantile needs n >= 0, p and q in [0, 1]; got n={n}, p={p}, q={q}")
+    if p in (0.0, 1.0):
+        return 0 if p == 0 else n
+    cdf = 0.0
+    for k in range(n + 1):
+        cdf += math.exp(math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1)
+                        + k * math.log(p) + (n - k) * math.log1p(-p))
+        if cdf >= q * (1 - 1e-12):  # the float sum of the pmf may fall a rounding error short of q
+            return k
+    return n
 
-    fig, axes = plt.subplots(1, len(shown), figsize=(2.6 * len(shown), 2.4), sharey=True, squeeze=False)
-    for ax, c in zip(axes[0], shown):
-        counts, p = sbc_uniformity(c.ranks)
-        n, share = len(c.ranks), 1.0 / len(counts)
-        lo, hi = binom.ppf(0.025, n, share), binom.ppf(0.975, n, share)
-        ax.axhspan(lo, hi, color="0.85", zorder=0)
-        ax.axhline(n * share, color="0.4", lw=1)
-        ax.bar(np.arange(len(counts)), counts, color="tab:blue", width=0.8)
-        ax.set_xticks(np.arange(len(counts)), [f"q{i + 1}" for i in range(len(counts))])
-        ax.set_title(f"{c.label}\nn = {n}, p = {p:.2f}", fontsize=8)
-    axes[0][0].set_ylabel("ranks per bin")
-    fig.suptitle("SBC rank histograms (grey: 95% band of a uniform histogram)", fontsize=9)
-    return save_figure(fig, out)
+
+def uniform_band(n: int, edges: np.ndarray, n_values: int, level: float = SBC_BAND) -> tuple[np.ndarray, np.ndarray]:
+    """Per bin (rank values edges[i]..edges[i+1]-1 of n_values equally likely ones): the central `level`
+    interval of its count among n uniform ranks, Binomial(n, width / n_values)."""
+    widths = np.diff(np.asarray(edges, dtype=int))
+    lo = [binomial_quantile(n, w / n_values, (1 - level) / 2) for w in widths]
+    hi = [binomial_quantile(n, w / n_values, (1 + level) / 2) for w in widths]
+    return np.array(lo), np.array(hi)
+
+
+def sbc_histograms(summary: list[ControlRow], fig_dir: Path) -> list[Path]:
+    """Per method, `wellspecified_sbc_<label>.png`: one panel per prior direction with the ranks of z*
+    over the replicates in SBC_BINS bins, the uniform expectation and its 99 % binomial band."""
+    from shapeuq.publisher.figures import pyplot, save_figure, slug
+
+    made = []
+    edges = np.linspace(0, SBC_DRAWS + 1, SBC_BINS + 1).round().astype(int)
+    for c in summary:
+        if not c.direction_ranks:
+            continue
+        plt = pyplot()
+        cols = min(4, len(c.direction_ranks))
+        nrows = -(-len(c.direction_ranks) // cols)
+        fig, axes = plt.subplots(nrows, cols, figsize=(2.5 * cols, 2.2 * nrows + 0.7), sharey=True, squeeze=False)
+        for ax, (j, ranks) in zip(axes.ravel(), c.direction_ranks.items()):
+            counts, p = sbc_uniformity(ranks)
+            lo, hi = uniform_band(len(ranks), edges, SBC_DRAWS + 1)
+            mid = np.arange(len(counts))
+            ax.fill_between(np.repeat(np.arange(len(counts) + 1) - 0.5, 2)[1:-1], np.repeat(lo, 2), np.repeat(hi, 2),
+                            color="0.85", lw=0, zorder=0, label=f"{SBC_BAND:.0%} band")
+            expected = len(ranks) * np.diff(edges) / (SBC_DRAWS + 1)
+            ax.step(np.arange(len(counts) + 1) - 0.5, np.r_[expected, expected[-1]], where="post", color="0.35", lw=1,
+                    label="uniform")
+            ax.bar(mid, counts, color="tab:blue", width=0.8, zorder=2)
+            ax.set_xticks([0, len(counts) - 1], [f"{edges[0]}-{edges[1] - 1}", f"{edges[-2]}-{edges[-1] - 1}"])
+            ax.set(xlim=(-0.6, len(counts) - 0.4), ylim=(0, max(hi.max(), counts.max()) * 1.15 + 0.2),
+                   title=f"direction {j}: n = {len(ranks)}, p = {p:.2f}")
+            ax.title.set_fontsize(8)
+        for ax in axes[:, 0]:
+            ax.set_ylabel("replicates per bin")
+        for ax in axes[-1]:
+            ax.set_xlabel(f"rank of z* (0..{SBC_DRAWS})", fontsize=8)
+        axes[0][0].legend(fontsize=6.5, loc="upper left")
+        for extra in axes.ravel()[len(c.direction_ranks):]:
+            extra.set_visible(False)
+        made.append(save_figure(fig, fig_dir / f"{EXPERIMENT}_sbc_{slug(c.label)}.png",
+                                f"{c.label}: SBC ranks of z* along the prior's leading directions, "
+                                f"{c.replicates} replicates\n(line: uniform expectation; grey: its {SBC_BAND:.0%} "
+                                "binomial band per bin; p: chi-square test of uniformity)"))
+    return made
 
 
 def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None, store=None) -> list[Path]:
@@ -152,8 +201,7 @@ def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None, store=No
     beside = beside_hearts(rows, summary)
     if beside and HEARTS_EXPERIMENT in tables:
         tables[HEARTS_EXPERIMENT].extra = ["### Inference error or model misfit? The control beside the hearts", ""] + beside
-    made = sbc_histograms(summary, fig_dir / f"{EXPERIMENT}_sbc.png") if fig_dir is not None else None
-    return [made] if made is not None else []
+    return sbc_histograms(summary, fig_dir) if fig_dir is not None else []
 
 
 CONTROL_ECE, CONTROL_REPLICATES = 0.03, 6
