@@ -1,4 +1,9 @@
-"""The convergence gate of an MCMC cell: declared thresholds, the diagnostics they test, the verdict.
+"""The convergence gate of an MCMC cell: the estimators on draws (chains, draws, D), declared
+thresholds, the diagnostics they test, the verdict.
+
+Estimators (named in docs/metrics.md): ArviZ's `ess(method="bulk")` and `ess(method="tail")`
+(rank-normalised bulk ESS and tail ESS, Vehtari et al. 2021) and `rhat(method="rank")`
+(rank-normalised split R-hat, the max of the bulk and folded versions), as `ess_bulk`, `ess_tail`, `rhat`.
 
 A cell whose chains miss any threshold is still stored (status ok) but is *unconverged*: shown and
 counted, never ranked and never used in a finding. Thresholds (Vehtari et al. 2021, "Rank-
@@ -14,12 +19,11 @@ chains, whose true ESS exceeds N, all report that cap. Exact definitions: docs/m
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Mapping
 
 import numpy as np
-
-from shapeuq.metrics.sampling import _arviz, _as_chains, ess_bulk, rhat
 
 RHAT_MAX = 1.01
 ESS_BULK_MIN = 400.0
@@ -27,6 +31,40 @@ ESS_TAIL_MIN = 400.0
 DIVERGENCES_MAX = 0
 THRESHOLDS = {"rhat_max": RHAT_MAX, "ess_bulk_min": ESS_BULK_MIN, "ess_tail_min": ESS_TAIL_MIN,
               "divergences": DIVERGENCES_MAX}
+
+
+def _as_chains(samples: np.ndarray) -> np.ndarray:
+    x = np.asarray(samples, dtype=np.float64)
+    if x.ndim == 2:
+        x = x[:, :, None]
+    if x.ndim != 3:
+        raise ValueError(f"samples must have shape (chains, draws) or (chains, draws, D), got {x.shape}")
+    if x.shape[1] < 4:
+        raise ValueError(f"need at least 4 draws per chain for ESS/R-hat, got {x.shape[1]}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("samples contain NaN or inf; the sampler diverged or failed")
+    return x
+
+
+def _arviz(fn_name: str, x: np.ndarray, **kw) -> np.ndarray:
+    import arviz as az
+
+    logging.getLogger("arviz").setLevel(logging.ERROR)  # single-chain shape warnings are expected
+    ds = az.convert_to_dataset(x)
+    return np.asarray(getattr(az, fn_name)(ds, **kw)["x"].values, dtype=np.float64).reshape(-1)
+
+
+def ess_bulk(samples: np.ndarray) -> np.ndarray:
+    """Bulk ESS (rank-normalised, ArviZ `ess(method="bulk")`) per dimension, summed over chains."""
+    return _arviz("ess", _as_chains(samples), method="bulk")
+
+
+def rhat(samples: np.ndarray) -> np.ndarray:
+    """Rank-normalised split R-hat (ArviZ `rhat(method="rank")`) per dimension; needs >= 2 chains."""
+    x = _as_chains(samples)
+    if x.shape[0] < 2:
+        raise ValueError(f"R-hat needs at least 2 chains, got {x.shape[0]}; run more chains")
+    return _arviz("rhat", x, method="rank")
 
 
 def ess_tail(samples: np.ndarray) -> np.ndarray:

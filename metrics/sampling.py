@@ -1,55 +1,17 @@
 """Sampling diagnostics (bulk and tail ESS, rank-normalised split R-hat, ESS per cost, the
 convergence gate's verdict) and cost columns.
 
-Estimators (named in docs/metrics.md): ArviZ's `ess(method="bulk")` (rank-normalised bulk ESS,
-Vehtari et al. 2021) and `rhat(method="rank")` (rank-normalised split R-hat, the max of the
-bulk and folded versions). The math is `ess_bulk` and `rhat` on arrays (chains, draws, D);
-`sampling` and `cost` are the registered metrics reading a reconstruction's artifacts and diagnostics;
-the gate's thresholds and verdict live in `convergence.py`.
+`sampling` and `cost` are the registered metrics reading a reconstruction's artifacts and
+diagnostics; the estimators on arrays (chains, draws, D) (bulk and tail ESS, R-hat) and the gate's
+thresholds and verdict live in `convergence.py`.
 """
 
 from __future__ import annotations
-
-import logging
 
 import numpy as np
 
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.types import ObservationError
-
-
-def _as_chains(samples: np.ndarray) -> np.ndarray:
-    x = np.asarray(samples, dtype=np.float64)
-    if x.ndim == 2:
-        x = x[:, :, None]
-    if x.ndim != 3:
-        raise ValueError(f"samples must have shape (chains, draws) or (chains, draws, D), got {x.shape}")
-    if x.shape[1] < 4:
-        raise ValueError(f"need at least 4 draws per chain for ESS/R-hat, got {x.shape[1]}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("samples contain NaN or inf; the sampler diverged or failed")
-    return x
-
-
-def _arviz(fn_name: str, x: np.ndarray, **kw) -> np.ndarray:
-    import arviz as az
-
-    logging.getLogger("arviz").setLevel(logging.ERROR)  # single-chain shape warnings are expected
-    ds = az.convert_to_dataset(x)
-    return np.asarray(getattr(az, fn_name)(ds, **kw)["x"].values, dtype=np.float64).reshape(-1)
-
-
-def ess_bulk(samples: np.ndarray) -> np.ndarray:
-    """Bulk ESS (rank-normalised, ArviZ `ess(method="bulk")`) per dimension, summed over chains."""
-    return _arviz("ess", _as_chains(samples), method="bulk")
-
-
-def rhat(samples: np.ndarray) -> np.ndarray:
-    """Rank-normalised split R-hat (ArviZ `rhat(method="rank")`) per dimension; needs >= 2 chains."""
-    x = _as_chains(samples)
-    if x.shape[0] < 2:
-        raise ValueError(f"R-hat needs at least 2 chains, got {x.shape[0]}; run more chains")
-    return _arviz("rhat", x, method="rank")
 
 
 _SAMPLING_COLUMNS = [

@@ -52,3 +52,19 @@ def make_sphere():
 def sphere_rec():
     """The SphereReconstruction class (pytest's importlib mode cannot import conftest directly)."""
     return SphereReconstruction
+
+
+def _ar1(rng: np.random.Generator, phi: float, chains: int, draws: int, dims: int = 1) -> np.ndarray:
+    x = np.empty((chains, draws, dims))
+    x[:, 0] = rng.standard_normal((chains, dims))
+    noise = rng.standard_normal((chains, draws, dims)) * np.sqrt(1 - phi**2)
+    for t in range(1, draws):
+        x[:, t] = phi * x[:, t - 1] + noise[:, t]
+    return x
+
+
+@pytest.fixture
+def ar1():
+    """ar1(rng, phi, chains, draws, dims=1): stationary Gaussian AR(1) chains (chains, draws, dims),
+    x_t = phi x_{t-1} + sqrt(1 - phi^2) e_t, whose integrated autocorrelation time is (1 + phi) / (1 - phi)."""
+    return _ar1

@@ -6,19 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from shapeuq.metrics.convergence import (ESS_BULK_MIN, RHAT_MAX, chain_diagnostics, ess_cap, ess_tail,
-                                         fraction_at_cap, tree_depth_saturation,
-                                         unconverged_reason)
-from shapeuq.metrics.sampling import ess_bulk, rhat
-
-
-def ar1(rng, phi, chains, draws, dims=1):
-    x = np.empty((chains, draws, dims))
-    x[:, 0] = rng.standard_normal((chains, dims))
-    noise = rng.standard_normal((chains, draws, dims)) * np.sqrt(1 - phi**2)
-    for t in range(1, draws):
-        x[:, t] = phi * x[:, t - 1] + noise[:, t]
-    return x
+from shapeuq.metrics.convergence import (ESS_BULK_MIN, RHAT_MAX, chain_diagnostics, ess_bulk, ess_cap, ess_tail,
+                                         fraction_at_cap, rhat, tree_depth_saturation, unconverged_reason)
 
 
 # ---- brute force, written from the paper's equations ---------------------------------------------
@@ -81,7 +70,7 @@ def brute_ess_tail(x):
 
 
 # ---- tests ------------------------------------------------------------------------------------------
-def test_rhat_matches_brute_force():
+def test_rhat_matches_brute_force(ar1):
     rng = np.random.default_rng(0)
     x = ar1(rng, 0.6, 4, 400, dims=3) + np.array([0.0, 0.1, 0.0, 0.3])[:, None, None]
     want = [brute_rhat(x[:, :, d]) for d in range(3)]
@@ -89,13 +78,13 @@ def test_rhat_matches_brute_force():
 
 
 @pytest.mark.parametrize("phi", [0.0, 0.7])
-def test_bulk_and_tail_ess_match_brute_force(phi):
+def test_bulk_and_tail_ess_match_brute_force(phi, ar1):
     x = ar1(np.random.default_rng(1), phi, 4, 1000, dims=2)
     np.testing.assert_allclose(ess_bulk(x), [brute_ess_bulk(x[:, :, d]) for d in range(2)], rtol=0.01)
     np.testing.assert_allclose(ess_tail(x), [brute_ess_tail(x[:, :, d]) for d in range(2)], rtol=0.01)
 
 
-def test_ess_is_capped_at_n_log10_n_as_arviz_does():
+def test_ess_is_capped_at_n_log10_n_as_arviz_does(ar1):
     # antithetic chains: true ESS = N (1 - phi) / (1 + phi) = 19 N, far above the cap
     x = ar1(np.random.default_rng(2), -0.9, 4, 501, dims=5)
     cap = ess_cap(4, 501)
@@ -120,7 +109,7 @@ def test_converged_chains_pass_the_gate():
     assert unconverged_reason({**out, "divergences": 0.0}) == ""
 
 
-def test_unconverged_chains_are_flagged_with_the_reason():
+def test_unconverged_chains_are_flagged_with_the_reason(ar1):
     rng = np.random.default_rng(5)
     stuck = ar1(rng, 0.98, 4, 300, dims=4) + np.array([0.0, 0.0, 0.0, 1.0])[:, None, None]
     out = chain_diagnostics(stuck)

@@ -6,22 +6,12 @@ import numpy as np
 import pytest
 
 from shapeuq.core.types import ObservationError, Predictive, Reconstruction
-from shapeuq.metrics.convergence import ess_tail, is_unconverged, unconverged_reason
-from shapeuq.metrics.sampling import cost, ess_bulk, rhat, sampling
-
-
-def ar1(rng, phi, chains, draws, dims=1):
-    """Stationary Gaussian AR(1) chains: x_t = phi x_{t-1} + sqrt(1 - phi^2) e_t."""
-    x = np.empty((chains, draws, dims))
-    x[:, 0] = rng.standard_normal((chains, dims))
-    noise = rng.standard_normal((chains, draws, dims)) * np.sqrt(1 - phi**2)
-    for t in range(1, draws):
-        x[:, t] = phi * x[:, t - 1] + noise[:, t]
-    return x
+from shapeuq.metrics.convergence import ess_bulk, ess_tail, is_unconverged, rhat, unconverged_reason
+from shapeuq.metrics.sampling import cost, sampling
 
 
 @pytest.mark.parametrize("phi", [0.0, 0.5, 0.8])
-def test_bulk_ess_matches_ar1_closed_form(phi):
+def test_bulk_ess_matches_ar1_closed_form(phi, ar1):
     chains, draws = 4, 50_000
     x = ar1(np.random.default_rng(int(phi * 10)), phi, chains, draws, dims=4)
     expected = chains * draws * (1 - phi) / (1 + phi)  # integrated autocorrelation time (1+phi)/(1-phi)
@@ -62,7 +52,7 @@ class _Rec(Reconstruction):
         raise ValueError("no mesh")
 
 
-def test_sampling_metric_reads_artifacts_and_diagnostics():
+def test_sampling_metric_reads_artifacts_and_diagnostics(ar1):
     x = ar1(np.random.default_rng(3), 0.5, 4, 2000, dims=3).astype(np.float32)
     diag = {"grad_evals": 1000, "runtime_s": 2.0, "accept_rate": 0.8, "divergences": 0}
     out = sampling(None, None, _Rec((0,), diagnostics=diag, artifacts={"latent_samples": x}))
@@ -75,7 +65,7 @@ def test_sampling_metric_reads_artifacts_and_diagnostics():
     assert out["accept_rate"] == 0.8 and out["divergences"] == 0.0
 
 
-def test_sampling_metric_single_chain_has_no_rhat_and_falls_back_to_sampler_time():
+def test_sampling_metric_single_chain_has_no_rhat_and_falls_back_to_sampler_time(ar1):
     x = ar1(np.random.default_rng(4), 0.0, 1, 1000)
     out = sampling(None, None, _Rec((0,), diagnostics={"warmup_s": 1.0, "sampling_s": 3.0},
                                     artifacts={"latent_samples": x}))

@@ -7,7 +7,7 @@ import pytest
 from harness_helpers import toy_suite
 
 from shapeuq.cli import main
-from shapeuq.metrics.sampling import rhat
+from shapeuq.metrics.convergence import rhat
 from shapeuq.runners.cellview import inference_data
 from shapeuq.runners.result import CellResult
 from shapeuq.runners.store import Store
