@@ -1,13 +1,16 @@
 """Reference posteriors for a suite's sampler cells: long runs, keyed on the posterior, cached.
 
-A reference run is a long, dense-metric NUTS run of exactly the posterior a cell samples (same
+A reference run is a long, dense-metric NUTS run (8 chains x (200 + 1000), warm-started) of exactly the posterior a cell samples (same
 atlas, data-prior file, observation, likelihood, prior, sigma and zeta^2; `metrics.reference.
 reference_key`), gated by the convergence thresholds of `metrics.convergence`. `reference_cells`
 picks one cell per distinct posterior among an experiment's latent-posterior cells on the first
 `shapes` hearts; `build_references` runs what the cache lacks; `accuracy` scores a cell's draws
 against its reference (`metrics.reference.compare_to_reference`). Command:
 `python -m shapeuq.experiments.reference_runs <suite> [--experiment samplers] [--shapes 4]`
-(long: hours for the default suite; `--dry-run` lists the posteriors and what is cached).
+(about 2 min per posterior on one core; `--dry-run` lists the posteriors and what is cached).
+`reference_extras(experiment)` is the `Presentation.extras` that publishes every row's accuracy
+against the references found under `<results>/references`, with the reference's own halves (and
+those halves with their spread scaled by 0.8 and 1.25) as rows that show the test's size and power.
 """
 
 from __future__ import annotations
@@ -20,14 +23,19 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core.registry import METHODS
+from shapeuq.core.status import Status
 from shapeuq.metrics.convergence import chain_diagnostics, unconverged_reason
 from shapeuq.metrics.reference import ReferenceCache, compare_to_reference, observation_digest, reference_key
 
-REFERENCE_METHOD = "nuts-numpyro-dense"  # a dense mass matrix adapted in warm-up, chains started at MAPs
-REFERENCE_PARAMS: dict[str, Any] = {"chains": 8, "warmup": 1000, "samples": 2000, "max_tree_depth": 10,
+# NUTS started at MAPs with the Laplace covariance of the best MAP as its dense mass matrix: on these
+# posteriors it reaches the convergence gate at 4 x 400 draws where the adapted dense metric does not
+REFERENCE_METHOD = "nuts-numpyro-warm"
+REFERENCE_PARAMS: dict[str, Any] = {"chains": 8, "warmup": 200, "samples": 1000, "max_tree_depth": 8,
                                     "init": "map"}
 POSTERIOR_FIELDS = ("zeta2", "prior", "sigma", "likelihood")
 DEFAULT_CACHE = Path("results") / "references"
+REJECT_P = 0.01  # a row is called different from its reference on a heart where the energy test's p < this
+SCALES = (0.8, 1.25)  # the reference's second half with its spread scaled: rows the test must reject
 
 
 def posterior_of(cell: Any) -> dict[str, Any] | None:
@@ -128,6 +136,98 @@ def accuracy(cell: Any, observation: Any, latent_samples: np.ndarray, cache: Ref
         raise ValueError(f"the reference run {found[0][:12]} is unconverged ({info.get('unconverged_reason')}); "
                          "rebuild it longer before scoring against it")
     return compare_to_reference(ref, latent_samples, seed=seed)
+
+
+def _scaled(draws: np.ndarray, factor: float) -> np.ndarray:
+    """Draws with their spread about their mean scaled by `factor` (a deliberately wrong posterior)."""
+    return draws.mean(axis=0) + factor * (draws - draws.mean(axis=0))
+
+
+def accuracy_rows(rows: list[dict], store: Any, experiment: str) -> list[dict[str, Any]]:
+    """One entry per (row label, heart) of the experiment's ok cells with posterior draws whose
+    reference is cached and converged: the comparison with it (`compare_to_reference`), the zeta^2
+    mean ratio when both infer it; plus, once per reference, its second half of chains against its
+    first (size) and that half scaled by 0.8 and 1.25 (power)."""
+    from shapeuq.runners.cell import observe
+    from shapeuq.runners.suite import load_suite
+
+    cache = ReferenceCache(Path(store.root) / "references")
+    ok = [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK
+          and "latent_samples" in (r.get("artifacts") or {})]
+    cells: dict[str, Any] = {}
+    for suite in {r["suite"] for r in ok}:
+        cells.update({c.key: c for c in load_suite(suite).cells})
+    out, checked = [], set()
+    for r in ok:
+        cell = cells.get(r["key"])
+        found = None if cell is None else cell_reference_key(cell, observe(cell)[1])
+        loaded = None if found is None else cache.load(*found)
+        if loaded is None or not loaded[1].get("converged"):
+            continue
+        (key, _), (ref, _) = found, loaded
+        ref = np.asarray(ref, dtype=np.float64)
+        flat = ref.reshape(-1, ref.shape[-1])
+        draws = np.asarray(store.load_array(r["artifacts"]["latent_samples"]), dtype=np.float64)
+        entry = {"label": r["method_label"], "shape": r["shape"], "reference": key,
+                 **compare_to_reference(flat, draws.reshape(-1, draws.shape[-1]))}
+        ref_z = cache.load_zeta2(key) if "zeta2_samples" in r["artifacts"] else None
+        if ref_z is not None:
+            entry["zeta2_ratio"] = float(np.mean(store.load_array(r["artifacts"]["zeta2_samples"])) / np.mean(ref_z))
+        out.append(entry)
+        if key in checked:
+            continue
+        checked.add(key)
+        half = ref.shape[0] // 2
+        first, second = ref[:half].reshape(-1, ref.shape[-1]), ref[half:].reshape(-1, ref.shape[-1])
+        for factor in (1.0, *SCALES):
+            name = "reference: second half of its chains" + ("" if factor == 1.0 else f", spread x {factor:g}")
+            out.append({"label": name, "shape": r["shape"], "reference": key, "check": True,
+                        **compare_to_reference(first, _scaled(second, factor))})
+    return out
+
+
+def accuracy_markdown(entries: list[dict[str, Any]], experiment: str) -> list[str]:
+    """The accuracy table: per row label, over hearts, the largest |mean error| (in reference sd),
+    the range of std ratios along the leading directions, the median energy-test p and the hearts
+    on which the test rejects (p < REJECT_P)."""
+    if not entries:
+        return []
+    by_label: dict[str, list[dict]] = {}
+    for e in entries:
+        by_label.setdefault(e["label"], []).append(e)
+    lines = [f"### {experiment}: accuracy against reference posteriors", "",
+             "| row | hearts | max \\|mean error\\| [ref sd] | std ratio [min, max] | zeta² ratio | energy p (median) | "
+             f"rejected (p < {REJECT_P:g}) |", "|---|---|---|---|---|---|---|"]
+    for label, es in sorted(by_label.items(), key=lambda kv: (kv[1][0].get("check", False), kv[0])):
+        z = [e["zeta2_ratio"] for e in es if "zeta2_ratio" in e]
+        rejected = sum(e["energy_p"] < REJECT_P for e in es)
+        lines.append(f"| {label} | {len(es)} | {max(e['mean_error_max'] for e in es):.2f} | "
+                     f"[{min(e['std_ratio_min'] for e in es):.2f}, {max(e['std_ratio_max'] for e in es):.2f}] | "
+                     f"{(f'{min(z):.2f}-{max(z):.2f}' if z else '—')} | {np.median([e['energy_p'] for e in es]):.3f} | "
+                     f"{rejected}/{len(es)} |")
+    return lines + ["", (
+        "- Accuracy: each row's latent draws against a long reference run of the same posterior (NUTS "
+        "started at MAPs with the Laplace covariance as dense metric, 8 chains x (200 + 1000), R-hat <= 1.01, "
+        "ESS >= 400; `python -m shapeuq.experiments.reference_runs SUITE`): the standardised error of the "
+        "posterior mean and the ratio of posterior std's along the reference's 8 leading principal "
+        "directions, and the energy distance of the reference-whitened draws with a permutation p-value "
+        "(500 permutations, 400 draws a side). The reference rows split the reference's chains in two: "
+        "the halves must agree (the test's size), and the second half with its spread scaled by 0.8 or "
+        "1.25 must be rejected (its power). Hearts without a cached converged reference are left out.")]
+
+
+def reference_extras(experiment: str):
+    """A Presentation extra for `experiment`: its accuracy table below its headline table."""
+
+    def extra(rows: list[dict], tables: dict, fig_dir: Path | None, store: Any = None) -> list[Path]:
+        table = tables.get(experiment)
+        if table is None or store is None:
+            return []
+        table.extra.extend(accuracy_markdown(accuracy_rows(rows, store, experiment), experiment))
+        return []
+
+    extra.__name__ = extra.__qualname__ = f"reference_extras_{experiment}"
+    return extra
 
 
 def main(argv: list[str] | None = None) -> int:

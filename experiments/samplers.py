@@ -11,6 +11,7 @@ import numpy as np
 
 from shapeuq.experiments.base import (CAL, DEEPSDF, MESH, REFERENCE_NOTE, SAMPLERS, TRUTH_POINTS, Experiment, Presentation,
                                       label_means, ok_rows, register)
+from shapeuq.experiments.reference_runs import reference_extras
 from shapeuq.publisher.figures import ac_boxplots_by_condition
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
@@ -75,5 +76,5 @@ SAMPLERS_EXPERIMENT = register(Experiment(
         figures=(ac_boxplots_by_condition,),
         findings=(samplers_finding, localisation_finding),
         surface_maps="",
-        compare_to="nuts-numpyro", extras=(volume_extras("samplers"),)),
+        compare_to="nuts-numpyro", extras=(volume_extras("samplers"), reference_extras("samplers"))),
 ))

@@ -103,10 +103,17 @@ def compare_to_reference(reference: np.ndarray, draws: np.ndarray | None = None,
         if m_mean.shape != (d,) or m_cov.shape != (d, d):
             raise ValueError(f"the Gaussian must have mean ({d},) and cov ({d}, {d}), got {m_mean.shape}, {m_cov.shape}")
         sample = rng.multivariate_normal(m_mean, m_cov, size=max_draws, method="eigh")
-    dirs, ref_sd = reference_directions(ref, k)
+    # cross-fitted: the directions from the reference's first half, its mean and std along them from
+    # the second, since a sample's own leading directions overstate its variance along them
+    # (by about (1 + sqrt(d / n))^2: 1.2 for 64 dimensions and 8000 draws)
+    if len(ref) < 4:
+        raise ValueError(f"the reference has {len(ref)} draws; the comparison needs at least 4")
+    dirs, _ = reference_directions(ref[: len(ref) // 2], k)
+    held = ref[len(ref) // 2:]
+    ref_sd = np.sqrt(np.maximum(np.einsum("jd,de,je->j", dirs, np.cov(held.T, ddof=1).reshape(d, d), dirs), 0.0))
     if np.any(ref_sd <= 0):
         raise ValueError("the reference draws have no spread along a leading direction; the reference run is broken")
-    mean_err = dirs @ (m_mean - ref.mean(axis=0)) / ref_sd
+    mean_err = dirs @ (m_mean - held.mean(axis=0)) / ref_sd
     std_ratio = np.sqrt(np.maximum(np.einsum("jd,de,je->j", dirs, m_cov, dirs), 0.0)) / ref_sd
     # whiten by the reference: every direction with reference spread counts the same in the distance
     w, v = np.linalg.eigh(np.cov(ref.T, ddof=1).reshape(d, d))
@@ -186,3 +193,10 @@ class ReferenceCache:
                              f"{npz.name} and {meta.name} and rebuild the reference")
         with np.load(npz) as data:
             return data["draws"], info
+
+    def load_zeta2(self, key: str) -> np.ndarray | None:
+        """The reference's zeta^2 draws under `key` (None: no such reference, or zeta^2 was fixed)."""
+        if not self.has(key):
+            return None
+        with np.load(self._paths(key)[0]) as data:
+            return data["zeta2"] if "zeta2" in data else None

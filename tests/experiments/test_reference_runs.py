@@ -80,3 +80,38 @@ def test_build_caches_and_gates_references(suite_cells, tmp_path):
     assert draws.shape == (1, 60, 16) and info["converged"] is False and info["params"]["likelihood"] == definition["likelihood"]
     with pytest.raises(ValueError, match="unconverged"):
         accuracy(cell, observe(cell)[1], np.asarray(draws)[0], cache)
+
+
+class _ArrayStore:
+    """The two things the accuracy table reads from a results store: its folder and its arrays."""
+
+    def __init__(self, root, arrays):
+        self.root, self._arrays = root, arrays
+
+    def load_array(self, digest):
+        return self._arrays[digest]
+
+
+def test_accuracy_table_accepts_the_right_row_and_rejects_a_narrow_one(suite_cells, tmp_path):
+    from shapeuq.core.status import Status
+    from shapeuq.experiments.reference_runs import accuracy_markdown, accuracy_rows, cell_reference_key
+    from shapeuq.metrics.reference import ReferenceCache
+    from shapeuq.runners.cell import observe
+
+    cell = next(c for c in suite_cells if c.method == "laplace" and c.shape == "test-0")
+    key, definition = cell_reference_key(cell, observe(cell)[1])
+    rng = np.random.default_rng(0)
+    scale = np.linspace(0.5, 2.0, 16)
+    ReferenceCache(tmp_path / "references").save(key, definition, rng.normal(size=(8, 500, 16)) * scale,
+                                                 {"converged": True})
+    arrays = {"good": rng.normal(size=(4, 300, 16)) * scale, "narrow": 0.6 * rng.normal(size=(4, 300, 16)) * scale}
+    rows = [{"experiment": "samplers", "status": Status.OK, "suite": str(tmp_path / "refs.toml"), "key": cell.key,
+             "method_label": name, "shape": "test-0", "artifacts": {"latent_samples": name}} for name in arrays]
+    (tmp_path / "refs.toml").write_text(SUITE)
+    entries = {e["label"]: e for e in accuracy_rows(rows, _ArrayStore(tmp_path, arrays), "samplers")}
+    assert entries["good"]["energy_p"] > 0.05 and 0.85 < entries["good"]["std_ratio_min"]
+    assert entries["narrow"]["energy_p"] < 0.01 and entries["narrow"]["std_ratio_max"] < 0.7
+    assert entries["reference: second half of its chains"]["energy_p"] > 0.05
+    assert entries["reference: second half of its chains, spread x 0.8"]["energy_p"] < 0.01
+    table = "\n".join(accuracy_markdown(list(entries.values()), "samplers"))
+    assert "| narrow | 1 |" in table and table.count("| 1/1 |") == 3  # narrow, x 0.8, x 1.25

@@ -36,6 +36,14 @@ def test_directions_are_the_reference_principal_axes():
     np.testing.assert_allclose(sd, [3.0, 1.0], rtol=0.03)
 
 
+def test_std_ratio_is_unbiased_where_the_leading_directions_are_noise():
+    """An isotropic 64-d posterior: in-sample leading directions would make a correct row's std
+    look about 10 % narrow; cross-fitted, the ratios centre on 1."""
+    rng = np.random.default_rng(5)
+    out = compare_to_reference(rng.normal(size=(8000, 64)), rng.normal(size=(8000, 64)), permutations=50)
+    assert 0.97 < float(np.mean(out["std_ratio"])) < 1.03 and out["std_ratio_min"] > 0.93
+
+
 def test_correct_sampler_is_accepted_and_mis_scaled_rows_are_rejected():
     rng = np.random.default_rng(3)
     mean, cov = _posterior(rng)
