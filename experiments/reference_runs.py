@@ -149,18 +149,15 @@ def accuracy_rows(rows: list[dict], store: Any, experiment: str) -> list[dict[st
     mean ratio when both infer it; plus, once per reference, its second half of chains against its
     first (size) and that half scaled by 0.8 and 1.25 (power)."""
     from shapeuq.runners.cell import observe
-    from shapeuq.runners.suite import load_suite
+    from shapeuq.runners.cellview import cell_from_row
 
     cache = ReferenceCache(Path(store.root) / "references")
     ok = [r for r in rows if r["experiment"] == experiment and r["status"] == Status.OK
           and "latent_samples" in (r.get("artifacts") or {})]
-    cells: dict[str, Any] = {}
-    for suite in {r["suite"] for r in ok}:
-        cells.update({c.key: c for c in load_suite(suite).cells})
     out, checked = [], set()
     for r in ok:
-        cell = cells.get(r["key"])
-        found = None if cell is None else cell_reference_key(cell, observe(cell)[1])
+        cell = cell_from_row(r)
+        found = cell_reference_key(cell, observe(cell)[1])
         loaded = None if found is None else cache.load(*found)
         if loaded is None or not loaded[1].get("converged"):
             continue

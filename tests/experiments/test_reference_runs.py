@@ -105,9 +105,9 @@ def test_accuracy_table_accepts_the_right_row_and_rejects_a_narrow_one(suite_cel
     ReferenceCache(tmp_path / "references").save(key, definition, rng.normal(size=(8, 500, 16)) * scale,
                                                  {"converged": True})
     arrays = {"good": rng.normal(size=(4, 300, 16)) * scale, "narrow": 0.6 * rng.normal(size=(4, 300, 16)) * scale}
-    rows = [{"experiment": "samplers", "status": Status.OK, "suite": str(tmp_path / "refs.toml"), "key": cell.key,
-             "method_label": name, "shape": "test-0", "artifacts": {"latent_samples": name}} for name in arrays]
-    (tmp_path / "refs.toml").write_text(SUITE)
+    rows = [{"experiment": "samplers", "status": Status.OK, "suite": cell.suite, "key": cell.key, "reference": False,
+             "definition": cell.definition(), "scenario_label": cell.scenario_label, "method_label": name,
+             "shape": "test-0", "artifacts": {"latent_samples": name}} for name in arrays]
     entries = {e["label"]: e for e in accuracy_rows(rows, _ArrayStore(tmp_path, arrays), "samplers")}
     assert entries["good"]["energy_p"] > 0.05 and 0.85 < entries["good"]["std_ratio_min"]
     assert entries["narrow"]["energy_p"] < 0.01 and entries["narrow"]["std_ratio_max"] < 0.7
