@@ -67,6 +67,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         _log(f"loading suite {args.suite} and its methods...")  # the imports below take seconds: say so at once
+    from shapeuq.runners import machine_rate
     from shapeuq.runners.execute import exit_code, metric_columns, run_plan
     from shapeuq.runners.store import Store
     from shapeuq.runners.suite import load_suite
@@ -80,12 +81,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ValueError(f"suite {suite.name!r} ({suite.path}) has no cells to run; add an "
                          "[experiments.<name>] table with methods and scenarios")
     signal.signal(signal.SIGTERM, _interrupt)  # e.g. SLURM at the end of a job: stop like Ctrl-C
+    rate = machine_rate.measure()  # once per run, on one thread like every worker: stored with its provenance
+    if rate and not args.quiet:
+        _log(f"machine rate: {rate['gflops']:.1f} GFLOP/s (float32 matmul, one thread)")
     with Store(args.results) as store, store.lock():
         # the whole suite is the plan (cells that left it or were superseded leave status/export/publish)
         store.plan(suite.name, suite.cells, metric_columns(suite.cells), complete=True)
         try:
             counts = run_plan(cells, store, suite=suite.name, executor=args.executor, jobs=args.jobs,
-                              scheduler=args.scheduler, fresh=args.fresh, quiet=args.quiet, planned=True)
+                              scheduler=args.scheduler, fresh=args.fresh, quiet=args.quiet, planned=True,
+                              gflops=rate["gflops"] if rate else None)
         except KeyboardInterrupt:
             _log(f"interrupted: finished cells are in {store.path}; run the same command again to resume")
             return 130

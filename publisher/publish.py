@@ -218,6 +218,7 @@ def provenance(store: Store, suite: str | None) -> dict[str, Any]:
         "cell_seconds_per_experiment": dict(sorted(per_exp.items())),
         "time_breakdown_per_experiment": {k: v for k, v in sorted(breakdown.items()) if v},
         "wall_s": math.fsum(r["wall_s"] or 0.0 for r in runs),
+        "gflops": sorted({round(r["gflops"], 1) for r in runs if r.get("gflops")}),  # each run's measured rate
         "cells": len(rows),
         "statuses": dict(Counter(r["status"] for r in rows)),
         "code": publisher_digest(),
@@ -234,7 +235,9 @@ def provenance_lines(prov: dict[str, Any]) -> list[str]:
         + (f"; jobs: {', '.join(map(str, prov['jobs']))}" if prov["jobs"] else ""),
         f"- total runtime: {prov['wall_s']:.1f} s wall clock ({prov['wall_s'] / 60:.1f} min), "
         f"{prov['cell_runtime_s']:.1f} s in fits, {prov['cells']} cells "
-        f"({', '.join(f'{n} {s}' for s, n in sorted(prov['statuses'].items()))})",
+        f"({', '.join(f'{n} {s}' for s, n in sorted(prov['statuses'].items()))})"
+        + (f"; machine rate {', '.join(map(str, prov['gflops']))} GFLOP/s (float32 matmul, one thread, "
+           "measured at the start of each run)" if prov.get("gflops") else ""),
         f"- cell time per experiment (fit + scoring, summed over cells): {per or 'n/a'}",
         *breakdown_lines(prov),
         f"- versions: {'; '.join(f'{k} {v}' for k, v in prov['versions'].items()) or 'n/a'}",

@@ -363,14 +363,15 @@ def metric_columns(cells: Iterable[Cell]) -> list[tuple]:
 
 def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "local", jobs: int | None = None,
              scheduler: str | None = None, fresh: bool = False, quiet: bool = False,
-             max_maps: int | None = None, planned: bool = False) -> dict[Status, int]:
+             max_maps: int | None = None, planned: bool = False, gflops: float | None = None) -> dict[Status, int]:
     """Run the cells not already `ok` and current (all with fresh) and write each result; return
     status counts. Current: no metric function that scored the row changed since, and its array
     files are intact. The cells are planned in the store first, unless the caller did (`planned`,
     e.g. `shapeuq run`, which plans the whole suite once).
 
     Cells of unavailable methods are recorded as `skipped` with the reason, without running.
-    `max_maps` overrides the memory mappings at which a worker is recycled (`worker.recycle_limit`).
+    `max_maps` overrides the memory mappings at which a worker is recycled (`worker.recycle_limit`);
+    `gflops`, the machine's measured rate (`machine_rate.measure`), is stored with the run.
     """
     if executor not in ("local", "dask"):
         raise ValueError(f"unknown executor {executor!r}; choose local or dask")
@@ -385,7 +386,7 @@ def run_plan(cells: list[Cell], store: Store, *, suite: str, executor: str = "lo
     t0 = time.monotonic()
     run_id = store.start_run(suite=suite, started_at=now(),
                              cores=os.cpu_count(), jobs=jobs, executor=executor, git_revision=git_revision(),
-                             planned=len(cells), computed=0, outcome="running")
+                             planned=len(cells), computed=0, outcome="running", gflops=gflops)
 
     def on_result(cell: Cell, result: CellResult) -> None:
         result.versions.update(current[cell.key])  # the metric code this row is scored with

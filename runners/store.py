@@ -66,7 +66,7 @@ CREATE TABLE IF NOT EXISTS columns (name TEXT PRIMARY KEY, unit TEXT, direction 
     function TEXT, position INTEGER);
 CREATE TABLE IF NOT EXISTS runs (id INTEGER PRIMARY KEY AUTOINCREMENT, suite TEXT, started_at TEXT,
     finished_at TEXT, cores INTEGER, jobs INTEGER, executor TEXT, git_revision TEXT,
-    planned INTEGER, computed INTEGER, wall_s REAL, outcome TEXT);
+    planned INTEGER, computed INTEGER, wall_s REAL, outcome TEXT, gflops REAL);
 """
 
 
@@ -243,7 +243,8 @@ class Store:
                 self.db.execute("DROP TABLE cells_before_migration")
                 self.db.execute(SCHEMA.split(";")[1])
         for table, column, decl in (("cells", "definition", "TEXT NOT NULL DEFAULT '{}'"),
-                                    ("cells", "log", "TEXT"), ("suite_cells", "slot", "TEXT")):
+                                    ("cells", "log", "TEXT"), ("suite_cells", "slot", "TEXT"),
+                                    ("runs", "gflops", "REAL")):
             have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}
             if column not in have:
                 self.db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {decl}")

@@ -8,6 +8,8 @@ import subprocess
 
 import pytest
 
+os.environ.setdefault("SHAPEUQ_RATE_SECONDS", "0.1")  # `shapeuq run`'s machine-rate measurement, short in tests
+
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
