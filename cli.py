@@ -12,6 +12,7 @@ are loaded automatically. Logs go to stderr, results to the store and to files.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import signal
 import sys
@@ -20,6 +21,7 @@ from typing import Any
 
 from shapeuq.core.registry import RegistryError
 from shapeuq.core.status import Status
+from shapeuq.core.whole_number import whole_number
 
 DEFAULT_RESULTS = "results"
 CHECKOUT = Path(__file__).resolve().parent  # the repository root is the package (`publish --into-repo`)
@@ -43,6 +45,10 @@ def _discover(args: argparse.Namespace):
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    """list registered methods, datasets, ... or suites
+
+    List what is registered (unavailable methods with the reason).
+    """
     _log(f"loading {args.kind}...")  # the imports below take seconds: say so at once
     if args.kind == "suites":
         from shapeuq.runners.suite import SUITES_DIR, suite_names, tomllib
@@ -65,6 +71,10 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """run a suite (resumes; skips cells already ok)
+
+    Run the cells of a suite that are not yet ok in the results store.
+    """
     if not args.quiet:
         _log(f"loading suite {args.suite} and its methods...")  # the imports below take seconds: say so at once
     from shapeuq.runners import machine_rate
@@ -105,6 +115,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
+    """estimate a suite's cost from measured cell times
+
+    Estimate the core-hours and wall time of a suite from the per-cell (per-phase) times measured in
+    a results store.
+    """
     _log(f"loading suite {args.suite} and the measured cells in {args.source}...")
     from shapeuq.runners.estimate import estimate, report, startup_seconds
     from shapeuq.runners.store import Store
@@ -137,6 +152,11 @@ def _reason_line(error: str | None, limit: int = 110) -> str:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
+    """cell counts per experiment and status
+
+    Cell counts per suite, experiment and status; with --failed, one line per cell that is not ok
+    (key, status, experiment, method, shape, scenario, reason).
+    """
     from shapeuq.runners.store import Store
 
     with Store(args.results, create=False) as store:
@@ -244,6 +264,13 @@ def export_frame(results: str, suite: str | None = None):
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    """export one row per cell as CSV or Parquet
+
+    Export one row per cell: key, experiment, method, shape, scenario, repetition, status,
+    runtime_s, suite, method_name, scenario_name, started_at, finished_at, host, method_version,
+    shapeuq_version, param.NAME (method parameters), scenario.NAME (scenario parameters), one column
+    per metric, then error and metric_errors.
+    """
     frame = export_frame(args.results, args.suite)
     out = Path(args.out or Path(args.results) / f"cells.{args.format}")
     if frame.empty:  # never replace an earlier export with a header-only file
@@ -269,6 +296,12 @@ def default_readme(out: str) -> Path | None:
 
 
 def cmd_publish(args: argparse.Namespace) -> int:
+    """write the leaderboard tables
+
+    Write a Markdown table and a CSV per experiment with a provenance header, figures,
+    DIR/README.md, the self-contained DIR/index.html, and the findings block of the README beside
+    DIR.
+    """
     _log(f"loading the results store {Path(args.results) / 'results.sqlite'}...")
     from shapeuq.publisher.publish import publish
     from shapeuq.runners.store import Store
@@ -328,7 +361,17 @@ def cmd_show_cell(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    """Render a dataset heart by id, or a heart from mesh files (four surfaces, or one labelled file)."""
+    """render a heart to a PNG, or report one cell
+
+    show shape ID: render the four surfaces of a heart (a 3D view, a long-axis and a short-axis
+    cut), optionally with the points of an observation scenario. show cell KEY: print one cell of
+    the store (parameters, status, reason or traceback, metrics, diagnostics, artifacts); with
+    --out, a picture of it: the observed points and the mean surfaces coloured by predictive std and
+    by |error| against the true heart. The store keeps no reconstructions, so the picture comes from
+    a refit: the cell is rebuilt from its stored definition (same heart, observation seed, method
+    parameters and seed) and fitted again in this process, which takes as long as the cell's fit
+    did.
+    """
     import os
 
     if args.what == "cell":
@@ -399,12 +442,9 @@ def cmd_show(args: argparse.Namespace) -> int:
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (e.g. --jobs)."""
     try:
-        val = int(text)
+        return whole_number(text, minimum=1)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if val < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {val}")
-    return val
 
 
 def package_version() -> str:
@@ -429,16 +469,11 @@ def _shared_options() -> tuple[argparse.ArgumentParser, argparse.ArgumentParser]
     return common, results
 
 
-def _list_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("list", parents=[common], help="list registered methods, datasets, ... or suites",
-                       description="List what is registered (unavailable methods with the reason).")
+def _list_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("kind", nargs="?", default="methods", choices=LIST_KINDS)
-    p.set_defaults(func=cmd_list)
 
 
-def _run_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("run", parents=[common, results], help="run a suite (resumes; skips cells already ok)",
-                       description="Run the cells of a suite that are not yet ok in the results store.")
+def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("suite", help="suite name (suites/NAME.toml) or path to a .toml file")
     p.add_argument("--only", metavar="EXPERIMENT[,...]", help="run only these experiments")
     p.add_argument("--methods", metavar="A,B", help="run only these methods (names or labels)")
@@ -449,51 +484,31 @@ def _run_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Arg
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (default: a LocalCluster)")
     p.add_argument("--fresh", action="store_true", help="recompute cells that are already ok")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_run)
 
 
-def _estimate_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("estimate", parents=[common], help="estimate a suite's cost from measured cell times",
-                       description="Estimate the core-hours and wall time of a suite from the per-cell "
-                                   "(per-phase) times measured in a results store.")
+def _estimate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("suite", help="suite name (suites/NAME.toml) or path to a .toml file")
     p.add_argument("--from", dest="source", default=DEFAULT_RESULTS, metavar="DIR",
                    help=f"results directory with the measured cells (default: {DEFAULT_RESULTS}/)")
     p.add_argument("--workers", type=positive_int, action="append", metavar="N",
                    help="worker count to schedule on (repeatable; default: 2 and 64)")
     p.add_argument("--only", metavar="EXPERIMENT[,...]", help="estimate only these experiments")
-    p.set_defaults(func=cmd_estimate)
 
 
-def _status_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("status", parents=[common, results], help="cell counts per experiment and status",
-                       description="Cell counts per suite, experiment and status; with --failed, one line per "
-                                   "cell that is not ok (key, status, experiment, method, shape, scenario, reason).")
+def _status_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite", help="only this suite")
     p.add_argument("--failed", action="store_true",
                    help="list the cells that are not ok (failed, timeout, skipped) with their reason; "
                         "`shapeuq show cell KEY` prints one in full")
-    p.set_defaults(func=cmd_status)
 
 
-def _export_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("export", parents=[common, results], help="export one row per cell as CSV or Parquet",
-                       description="Export one row per cell: key, experiment, method, shape, scenario, "
-                                   "repetition, status, runtime_s, suite, method_name, scenario_name, started_at, "
-                                   "finished_at, host, method_version, shapeuq_version, param.NAME (method "
-                                   "parameters), scenario.NAME "
-                                   "(scenario parameters), one column per metric, then error and metric_errors.")
+def _export_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", choices=("csv", "parquet"), required=True)
     p.add_argument("--out", metavar="FILE", help="output file (default: DIR/cells.FORMAT)")
     p.add_argument("--suite", help="only this suite")
-    p.set_defaults(func=cmd_export)
 
 
-def _publish_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("publish", parents=[common, results], help="write the leaderboard tables",
-                       description="Write a Markdown table and a CSV per experiment with a provenance header, "
-                                   "figures, DIR/README.md, the self-contained DIR/index.html, and the findings "
-                                   "block of the README beside DIR.")
+def _publish_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite", help="suite to publish (default: the last one run)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: RESULTS/leaderboard, beside the store)")
     p.add_argument("--into-repo", action="store_true",
@@ -508,20 +523,9 @@ def _publish_parser(sub: Any, common: argparse.ArgumentParser, results: argparse
                         "coloured by std and |error| on a healthy and a pathological heart); the store keeps no "
                         "reconstructions, so publish refits those cells from their definitions (minutes)")
     p.add_argument("--no-figures", action="store_true", help="tables, pages and findings only (fast)")
-    p.set_defaults(func=cmd_publish)
 
 
-def _show_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("show", parents=[common, results], help="render a heart to a PNG, or report one cell",
-                       description="show shape ID: render the four surfaces of a heart (a 3D view, a long-axis and "
-                                   "a short-axis cut), optionally with the points of an observation scenario. "
-                                   "show cell KEY: print one cell of the store (parameters, status, reason or "
-                                   "traceback, metrics, diagnostics, artifacts); with --out, a picture of it: the "
-                                   "observed points and the mean surfaces coloured by predictive std and by "
-                                   "|error| against the true heart. The store keeps no reconstructions, so the "
-                                   "picture comes from a refit: the cell is rebuilt from its stored definition "
-                                   "(same heart, observation seed, method parameters and seed) and fitted again "
-                                   "in this process, which takes as long as the cell's fit did.")
+def _show_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("what", choices=("shape", "cell"), help="what to show")
     p.add_argument("id", nargs="+", metavar="ID_OR_FILE_OR_KEY",
                    help="shape: a shape id, e.g. test-0 (see `shapeuq list datasets`), or mesh files: four surfaces "
@@ -547,23 +551,36 @@ def _show_parser(sub: Any, common: argparse.ArgumentParser, results: argparse.Ar
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario parameter (repeatable; values parsed as TOML, e.g. n=300 normals='\"oracle\"')")
     p.add_argument("--seed", type=int, default=0, help="observation seed")
-    p.set_defaults(func=cmd_show)
 
 
-COMMAND_PARSERS = (_list_parser, _run_parser, _estimate_parser, _status_parser, _export_parser, _publish_parser, _show_parser)
+#: name -> (the command, the function adding its arguments, whether it reads a results store: --results);
+#: its help line and description are the first line and the rest of the command's docstring
+COMMANDS = {
+    "list": (cmd_list, _list_arguments, False),
+    "run": (cmd_run, _run_arguments, True),
+    "estimate": (cmd_estimate, _estimate_arguments, False),
+    "status": (cmd_status, _status_arguments, True),
+    "export": (cmd_export, _export_arguments, True),
+    "publish": (cmd_publish, _publish_arguments, True),
+    "show": (cmd_show, _show_arguments, True),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The `shapeuq` parser: the shared options, then one sub-parser per command, each added by its own
-    `_<command>_parser` (COMMAND_PARSERS), and the commands the layers own (EXTERNAL_COMMANDS, parsed by
-    their own `main`)."""
+    """The `shapeuq` parser: the shared options, then one sub-parser per command (COMMANDS: help and
+    description from the command's docstring, arguments from its `_<command>_arguments`), and the
+    commands the layers own (EXTERNAL_COMMANDS, parsed by their own `main`)."""
     common, results = _shared_options()
     parser = argparse.ArgumentParser(prog="shapeuq", description="Benchmark suite for uncertainty "
                                      "quantification in cardiac shape reconstruction.")
     parser.add_argument("--version", action="version", version=f"shapeuq {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in COMMAND_PARSERS:
-        add(sub, common, results)
+    for name, (func, add_arguments, reads_store) in COMMANDS.items():
+        help_, _, description = inspect.cleandoc(func.__doc__ or name).partition("\n\n")
+        p = sub.add_parser(name, parents=[common, results] if reads_store else [common], help=help_,
+                           description=" ".join(description.split()))
+        add_arguments(p)
+        p.set_defaults(func=func)
     for name, (module, help_) in EXTERNAL_COMMANDS.items():
         sub.add_parser(name, help=help_, add_help=False)
     return parser

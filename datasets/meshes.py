@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core.types import SURFACES, surface_index
+from shapeuq.core.whole_number import whole_number
 from shapeuq.datasets import meshcheck
 from shapeuq.datasets.shape import Shape
 
@@ -228,14 +229,10 @@ class _VtkCursor:
         return self.peek() is None
 
     def count(self, what: str) -> int:
-        w = self.word(what)
         try:
-            n = int(w)
-        except ValueError:
-            raise self.fail(f"{what} is {w!r}, not a whole number") from None
-        if n < 0:
-            raise self.fail(f"{what} is negative ({n})")
-        return n
+            return whole_number(self.word(what), minimum=0)
+        except ValueError as exc:
+            raise self.fail(f"{what}: {exc}") from None
 
     def array(self, n: int, dtype: str, what: str) -> np.ndarray:
         code = _VTK_DTYPES.get(dtype.lower())

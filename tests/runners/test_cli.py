@@ -329,7 +329,8 @@ def test_progress_in_a_log_file_names_running_and_failed_cells(discovered, tmp_p
                  "--results", str(tmp_path / "results")]) == 3  # some cells failed
     err = capsys.readouterr().err.splitlines()  # captured stderr is not a terminal: plain lines
     assert err[0] == f"loading suite {suite} and its methods..."
-    assert err[1] == "8 cells to run on 2 worker(s)"
+    assert err[1].startswith("machine rate: ") and err[1].endswith(" GFLOP/s (float32 matmul, one thread)")
+    assert err[2] == "8 cells to run on 2 worker(s)"
     progress = [ln for ln in err if ln.startswith("cells ")]
     assert [ln.split()[1] for ln in progress] == [f"{i}/8" for i in range(1, 9)]  # every cell for a small run
     assert progress[-1].startswith("cells 8/8 (100%) ok=4 failed=4 timeout=0 skipped=0 unscored=0 remaining=0")
