@@ -1,5 +1,5 @@
 """The `shapeuq` command line: list, run, estimate, status, export, publish, show, and the commands
-its layers own (train-atlas, build-cohort, fit-misfit).
+its layers own (train-atlas, build-cohort, fit-misfit, calibrate).
 
 The top of the import graph: it imports the runners and the publisher, and nothing imports it
 (`tests/core/test_layers.py`). `python -m shapeuq.cli ARGS` is the same as `shapeuq ARGS`.
@@ -31,6 +31,8 @@ EXTERNAL_COMMANDS = {
     "train-atlas": ("shapeuq.methods.deepsdf.train", "train the DeepSDF shape atlas (see --help)"),
     "build-cohort": ("shapeuq.datasets.cohort", "build (or find in the cache) the synthetic cohort (see --help)"),
     "fit-misfit": ("shapeuq.experiments.fit_misfit", "fit the misfit-aware predictive on the val hearts (see --help)"),
+    "calibrate": ("shapeuq.experiments.calibrate", "calibrate Laplace's predictive on the val hearts: conformal, "
+                  "inflation, temperature (see --help)"),
 }
 
 
