@@ -96,6 +96,8 @@ MESH = {"resolution": MESH_RESOLUTION}
 CAL = {"resolution": MESH_RESOLUTION, "max_points": CALIBRATION_POINTS}
 # the headline calibration: points of the true surfaces and their band, the same for every method
 TRUTH_POINTS = {"max_points": CALIBRATION_POINTS}
+# how the experiments on the latent posterior score calibration, localisation and geometry
+SCORING = {"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL}
 REFERENCE_NOTE = ("Rows marked (reference) know the ground truth: `oracle` is calibrated by construction, "
                   "`overconfident` has the same mean and a std divided by 4, `error-oracle`'s std is its own "
                   "true error (AUSE 0, Spearman 1 by construction, yet not calibrated).")

@@ -11,7 +11,7 @@ import numpy as np
 from shapeuq.core.registry import MetricSpec, metric
 from shapeuq.core.status import Status
 from shapeuq.core.types import ObservationError
-from shapeuq.experiments.base import (CAL, CALIBRATION_POINTS, MESH, REFERENCE_NOTE, TRUTH_POINTS, Experiment, Presentation,
+from shapeuq.experiments.base import (CAL, CALIBRATION_POINTS, REFERENCE_NOTE, SCORING, Experiment, Presentation,
                                       register)
 from shapeuq.publisher.figures import ac_boxplots_by_condition
 from shapeuq.publisher.findings import Finding
@@ -88,7 +88,7 @@ BASELINES = register(Experiment(
     name="baselines",
     description="Fig. 4: SPSR and BSSD (oracle/estimated normals) against the DeepSDF samplers",
     metrics=("calibration", "calibration_truth", "localisation", "calibration_distance", "geometry", "spsr_nodes", "cost", "volumes"),
-    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL, "calibration_distance": CAL},
+    metric_options={**SCORING, "calibration_distance": CAL},
     show=Presentation(
         "Baselines (the paper's Fig. 4)",
         ("ece_truth", "crps_truth_mm", "ece", "ece_dist", "crps_mm", "crps_dist_mm", "sharpness90_mm", "cd_mm", "hd_mm",

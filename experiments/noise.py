@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shapeuq.experiments.base import CAL, MESH, TRUTH_POINTS, Experiment, Presentation, ok_rows, register, trend
+from shapeuq.experiments.base import SCORING, Experiment, Presentation, ok_rows, register, trend
 from shapeuq.publisher.figures import ac_boxplots_by_condition, pyplot, row_label, save_figure
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE
@@ -66,7 +66,7 @@ NOISE = register(Experiment(
     name="noise",
     description="Fig. 5: 100 LV points with injected noise; zeta^2 fixed or sampled jointly (prior U(0, 10))",
     metrics=("calibration", "calibration_truth", "localisation", "geometry", "noise", "sampling", "cost"),
-    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL},
+    metric_options=SCORING,
     show=Presentation(
         "Noise (the paper's Fig. 5)",
         ("zeta2_mean", "ece", "crps_mm", "mean_std_mm", "cd_mm", "runtime_s"),

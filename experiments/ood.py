@@ -3,7 +3,7 @@ AUSE say where the reconstruction is less reliable?"""
 
 from __future__ import annotations
 
-from shapeuq.experiments.base import CAL, MESH, TRUTH_POINTS, Experiment, Presentation, healthy, label_means, ok_rows, register
+from shapeuq.experiments.base import SCORING, Experiment, Presentation, healthy, label_means, ok_rows, register
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
 from shapeuq.publisher.volumes import volume_extras
@@ -42,7 +42,7 @@ OOD = register(Experiment(
     description=("out of distribution: the same observation model on healthy and pathological test hearts; "
                  "do the std and the AUSE say where the reconstruction is less reliable?"),
     metrics=("calibration", "calibration_truth", "localisation", "geometry", "cost", "volumes"),
-    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL},
+    metric_options=SCORING,
     show=Presentation(
         "Out of distribution: pathological hearts",
         ("ece_truth", "ece", "mean_std_mm", "ause", "ause_const", "spearman_std_err", "crps_truth_mm", "cd_mm",

@@ -9,7 +9,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from shapeuq.experiments.base import (CAL, DEEPSDF, MESH, REFERENCE_NOTE, SAMPLERS, TRUTH_POINTS, Experiment, Presentation,
+from shapeuq.experiments.base import (DEEPSDF, REFERENCE_NOTE, SAMPLERS, SCORING, Experiment, Presentation,
                                       label_means, ok_rows, register)
 from shapeuq.experiments.reference_runs import reference_extras
 from shapeuq.publisher.figures import ac_boxplots_by_condition
@@ -66,7 +66,7 @@ SAMPLERS_EXPERIMENT = register(Experiment(
     name="samplers",
     description="Fig. 2: Laplace, HMC and NUTS on Pyro and NumPyro; AC over 20 levels, ECE, CRPS, sharpness",
     metrics=("calibration", "calibration_truth", "localisation", "geometry", "sampling", "cost", "volumes"),
-    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL},
+    metric_options=SCORING,
     show=Presentation(
         "Samplers (the paper's Fig. 2)",
         ("ece_truth", "crps_truth_mm", "ece_band", "ece", "sharpness90_truth_mm", "mean_std_mm", "rhat_max",

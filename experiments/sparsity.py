@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from shapeuq.experiments.base import CAL, MESH, TRUTH_POINTS, Experiment, Presentation, ok_rows, register, trend
+from shapeuq.experiments.base import MESH, SCORING, Experiment, Presentation, ok_rows, register, trend
 from shapeuq.publisher.figures import pyplot, row_label, save_figure
 from shapeuq.publisher.findings import Finding
 from shapeuq.publisher.layout import CALIBRATION_NOTE, GEOMETRY_NOTE
@@ -89,7 +89,7 @@ SPARSITY = register(Experiment(
     name="sparsity",
     description="Fig. 1: NUTS from 20 l LV points in the lower l/5 of the y-range; error and std at MMSE nodes",
     metrics=("geometry", "calibration", "calibration_truth", "localisation", "node_errors", "sampling", "cost"),
-    metric_options={"calibration_truth": TRUTH_POINTS, "geometry": MESH, "calibration": CAL, "localisation": CAL, "node_errors": MESH},
+    metric_options={**SCORING, "node_errors": MESH},
     show=Presentation(
         "Sparsity (the paper's Fig. 1)",
         ("abs_sdf_nodes_mm", "node_abs_sdf_median_mm", "node_std_median_mm", "mean_std_mm", "cd_mm", "ece",
