@@ -119,3 +119,39 @@ def test_clear_errors():
         pf.conformal_scale([1.0, np.inf], 0.4)
     with pytest.raises(ValueError, match="positive std"):
         pf.choose_inflation(np.ones(3), np.zeros(3))
+
+
+def _cells(rng, hearts, grid, boost=None):
+    """Simulated validation cells {(zeta2, heart, scenario): misfit arrays}: residuals 2x the std
+    (tempered fits: the std grows with sqrt(T)); heart `boost` gets 10x larger residuals."""
+    out = {}
+    for h in hearts:
+        for sc in ("surface_points", "lv_only"):
+            for t in (grid if sc == "surface_points" else (1.0,)):
+                m = 80
+                std = rng.uniform(0.2, 1.0, m) * np.sqrt(t)
+                res = rng.normal(0.0, 2.0 * std / np.sqrt(t)) * (10.0 if h == boost else 1.0)
+                out[(t, h, sc)] = {"residual": res, "std": std, "dist": rng.uniform(0, 30, m),
+                                   "surface": rng.integers(0, 4, m), "points": rng.normal(size=(m, 3)),
+                                   "fit_rms": np.full(m, 0.3)}
+    return out
+
+
+def test_leave_one_heart_out_never_fits_on_the_held_out_heart():
+    from types import SimpleNamespace
+
+    from shapeuq.experiments.calibrate import cross_validate
+
+    atlas = SimpleNamespace(center=np.zeros(3), scale=1.0)
+    grid, hearts = (1.0, 4.0, 16.0), [f"val-{i}" for i in range(4)]
+    plain = cross_validate(atlas, _cells(np.random.default_rng(5), hearts, grid), grid, ["surface_points", "lv_only"])
+    boosted = cross_validate(atlas, _cells(np.random.default_rng(5), hearts, grid, boost="val-2"), grid,
+                             ["surface_points", "lv_only"])
+    for name in ("inflations", "temperatures", "misfit_theta_loho"):
+        a, b = np.asarray(plain[name]), np.asarray(boosted[name])
+        np.testing.assert_allclose(a[2], b[2], err_msg=name)  # val-2's own fit never saw its data
+        assert name == "temperatures" or not np.allclose(a[[0, 1, 3]], b[[0, 1, 3]]), name
+    sp = plain["scenarios"]["surface_points"]
+    assert sp["hearts"] == hearts and set(sp["mean_crps_mm"]) == {"latent", "inflated", "misfit", "tempered"}
+    assert set(plain["scenarios"]["lv_only"]["mean_crps_mm"]) == {"latent", "inflated", "misfit"}
+    assert np.all(np.asarray(plain["inflations"]) > 1.5)  # the residuals are twice the std
