@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from shapeuq.benchmarks.bench_args import atlas_parser
+
 
 def observation(shape, surfaces: tuple[int, ...], n: int, rng: np.random.Generator):
     from shapeuq.core.types import Observation
@@ -32,8 +34,7 @@ def observation(shape, surfaces: tuple[int, ...], n: int, rng: np.random.Generat
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--atlas", default="default")
+    p = atlas_parser(__doc__)
     p.add_argument("--n-points", type=int, default=1000)
     p.add_argument("--resolution", type=int, default=128)
     p.add_argument("--inits", type=int, default=8)

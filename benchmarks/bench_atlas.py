@@ -10,13 +10,14 @@ evaluation would take if it ran at matmul speed. Single thread, so numbers compa
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 
 import numpy as np  # noqa: E402
+
+from shapeuq.benchmarks.bench_args import atlas_parser  # noqa: E402
 
 
 def median_time(fn, repeats: int) -> float:
@@ -51,8 +52,7 @@ def best_matmul_rate(engine: str, hidden: int, repeats: int, sizes: tuple[int, .
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--atlas", default="default")
+    p = atlas_parser(__doc__)
     p.add_argument("--repeats", type=int, default=30)
     a = p.parse_args(argv)
 

@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from shapeuq.benchmarks.bench_args import atlas_parser
+
 if hasattr(os, "sched_setaffinity"):
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
@@ -43,8 +45,7 @@ def fit_time(atlas_name: str, k: int, seed: int, cache: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--atlas", default="tiny")
+    p = atlas_parser(__doc__, atlas="tiny")
     p.add_argument("--k", type=int, default=200)
     p.add_argument("--child", metavar="CACHE", help=argparse.SUPPRESS)
     a = p.parse_args(argv)

@@ -27,7 +27,6 @@ more on one quiet core.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -37,6 +36,8 @@ if hasattr(os, "sched_setaffinity"):
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 
 import numpy as np  # noqa: E402
+
+from shapeuq.benchmarks.bench_args import atlas_parser  # noqa: E402
 
 POSTERIORS = {
     "ordinary likelihood": {"prior": "data", "likelihood": "sum"},
@@ -86,8 +87,7 @@ def run(name: str, atlas, obs, params: dict, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--atlas", default="default")
+    ap = atlas_parser(__doc__)
     ap.add_argument("--hearts", type=int, default=4)
     ap.add_argument("--chains", type=int, default=4)
     ap.add_argument("--warmup", type=int, default=300)

@@ -20,7 +20,6 @@ ratio, and the largest difference of any metric.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -30,6 +29,8 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
+
+from shapeuq.benchmarks.bench_args import atlas_parser  # noqa: E402
 from bench_atlas import best_matmul_rate, median_time  # noqa: E402
 
 CASES = (("calibration nodes", 100, 500), ("node_errors nodes", 100, 4000),
@@ -107,8 +108,7 @@ def score_cells(suite_name: str, wanted: list[str]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--atlas", default="default")
+    p = atlas_parser(__doc__)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--rows", type=int, default=None, help="(latent, point) pairs per JAX batch (default: the atlas's)")
     p.add_argument("--suite", default="default", help="suite of the --cells")
