@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 RULE_KEY = "shapeuq.rule"
+KEYED_KEY = "shapeuq.keyed"
+KEYED = ("always", "non-default")  # when a field joins a cell key: always, or only when it differs from its default
 MISSING = dataclasses.MISSING
 
 
@@ -66,11 +68,27 @@ class Rule:
 
 def param(default: Any, *, choices: tuple | None = None, minimum: float | None = None,
           maximum: float | None = None, above: float | None = None, below: float | None = None,
-          doc: str = "") -> Any:
-    """A dataclass field with its default and its rule (see `Rule`)."""
+          doc: str = "", keyed: str = "always") -> Any:
+    """A dataclass field with its default and its rule (see `Rule`). keyed="non-default": the field
+    joins a cell's key only when it differs from its default (`key_values`), so adding it keeps the
+    keys of cells that leave it unset."""
+    if keyed not in KEYED:
+        raise ValueError(f"param keyed={keyed!r}: choose one of {', '.join(KEYED)}")
     rule = Rule(choices=None if choices is None else tuple(choices), minimum=minimum, maximum=maximum,
                 above=above, below=below, doc=doc)
-    return dataclasses.field(default=default, metadata={RULE_KEY: rule})
+    return dataclasses.field(default=default, metadata={RULE_KEY: rule, KEYED_KEY: keyed})
+
+
+def key_values(params: Any) -> dict[str, Any]:
+    """`dataclasses.asdict(params)` without the keyed="non-default" fields that equal their default."""
+    values = dataclasses.asdict(params)
+    for f in dataclasses.fields(params):
+        marks = (g.metadata.get(KEYED_KEY) for base in type(params).__mro__ if dataclasses.is_dataclass(base)
+                 for g in dataclasses.fields(base) if g.name == f.name)
+        keyed = next((m for m in marks if m is not None), "always")  # a redeclared default keeps the base's mark
+        if keyed == "non-default" and f.default is not MISSING and values[f.name] == f.default:
+            del values[f.name]
+    return values
 
 
 def constraints(**rules: Rule) -> Callable:

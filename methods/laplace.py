@@ -16,7 +16,7 @@ merge_distance), and the mixture weights are the Laplace evidences. Both report 
 Hessians and how many eigenvalues were repaired.
 
 With infer_noise (as for the samplers) the MAPs, Hessians and Gaussians live in theta = (z, u),
-zeta^2 = 10 sigmoid(u) ~ U(0, 10): the same joint potential the samplers draw from.
+zeta^2 = zeta2_max sigmoid(u) ~ U(0, zeta2_max): the same joint potential the samplers draw from.
 """
 
 from __future__ import annotations
@@ -293,11 +293,12 @@ class Laplace(LatentPosteriorMethod):
         p = self.params
         atlas = context.atlas
         rng = context.rng(salts.LAPLACE_DRAWS)
-        post = TorchPosterior(atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma, likelihood=p.likelihood)
+        post = TorchPosterior(atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma, likelihood=p.likelihood,
+                              zeta2_max=p.zeta2_max)
         t0 = time.perf_counter()
         z0 = initial_codes(atlas, p.n_maps, rng, kind=p.init, prior=p.prior, sigma=p.sigma)
         if p.infer_noise:
-            z0 = np.concatenate([z0, np.full((p.n_maps, 1), zeta2_to_unconstrained(p.zeta2), np.float32)], axis=1)
+            z0 = np.concatenate([z0, np.full((p.n_maps, 1), zeta2_to_unconstrained(p.zeta2, p.zeta2_max), np.float32)], axis=1)
         target = JointNoisePosterior(post) if p.infer_noise else post
         search = self.find_maps(target, z0, prior_floor(post))
         z_maps, diagnostics, artifacts = search.z, search.diagnostics, {}
@@ -308,7 +309,7 @@ class Laplace(LatentPosteriorMethod):
         t2 = time.perf_counter()
         idx, mode_diagnostics = self.modes(comps)
         comps, norms = comps.subset(idx), norms[idx]
-        draws, zeta2 = split_noise(comps.sample(p.samples, rng, p.weights)[None], p.infer_noise)
+        draws, zeta2 = split_noise(comps.sample(p.samples, rng, p.weights)[None], p.infer_noise, p.zeta2_max)
         w = comps.weights(p.weights)
         best = int(np.argmin(comps.values))
         diagnostics.update(mode_diagnostics)
@@ -325,10 +326,10 @@ class Laplace(LatentPosteriorMethod):
                           "map_potentials": comps.values, "mixture_weights": w, "map_grad_norms": norms,
                           "log_evidence": comps.log_evidence})
         if zeta2 is not None:
-            artifacts["map_zeta2"] = zeta2_from_unconstrained(comps.means[:, -1])
+            artifacts["map_zeta2"] = zeta2_from_unconstrained(comps.means[:, -1], p.zeta2_max)
         return draws_reconstruction(atlas, draws, zeta2, p, diagnostics, artifacts,
                                     z_mesh=comps.means[best, :atlas.latent_dim],
-                                    misfit=misfit_for(self, observation, context))
+                                    misfit=misfit_for(self, observation, context), observed_points=observation.points)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """What the Pyro and NumPyro samplers share: parameters, results, chain starts, the fit.
 
 Both engines sample the same potential (half of eq. 11, `methods.deepsdf.posterior`) over a flat
-vector theta = z (D,) or, with noise inference, theta = (z, u) with zeta^2 = 10 sigmoid(u).
+vector theta = z (D,) or, with noise inference, theta = (z, u) with zeta^2 = zeta2_max sigmoid(u).
 """
 
 from __future__ import annotations
@@ -128,7 +128,7 @@ def initial_points(posterior: TorchPosterior, params: MCMCParams, rng: np.random
     kind = "prior" if params.init == "prior" else "data"
     z0 = initial_codes(atlas, params.chains, rng, kind=kind, prior=params.prior, sigma=params.sigma)
     if params.infer_noise:
-        z0 = np.concatenate([z0, np.full((params.chains, 1), zeta2_to_unconstrained(params.zeta2))], axis=1)
+        z0 = np.concatenate([z0, np.full((params.chains, 1), zeta2_to_unconstrained(params.zeta2, params.zeta2_max))], axis=1)
     if params.init == "map":
         import torch
 
@@ -153,7 +153,7 @@ class SampledLatentMethod(LatentPosteriorMethod):
     def fit(self, observation: Observation, context: Context):
         p = self.params
         posterior = TorchPosterior(context.atlas, observation, zeta2=p.zeta2, prior=p.prior, sigma=p.sigma,
-                                   likelihood=p.likelihood)
+                                   likelihood=p.likelihood, zeta2_max=p.zeta2_max)
         rng = context.rng(salts.MCMC_INIT)
         t0 = time.perf_counter()
         init = initial_points(posterior, p, rng)
@@ -169,8 +169,9 @@ def latent_reconstruction(atlas: Any, observation: Observation, result: SamplerR
     """The reconstruction of a sampler run: predictive over thinned pooled draws, MMSE mesh, artifacts
     (per-chain draws `latent_samples` (chains, draws, D), `zeta2_samples` (chains, draws) with noise
     inference, and `SamplerResult.artifacts`)."""
-    latents, zeta2 = split_noise(result.samples, params.infer_noise)
+    latents, zeta2 = split_noise(result.samples, params.infer_noise, params.zeta2_max)
     diagnostics = result.diagnostics()
     diagnostics["grad_evals"] += int(init_evals)
     diagnostics["warmup_s"] += init_s
-    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, result.artifacts(), misfit=misfit)
+    return draws_reconstruction(atlas, latents, zeta2, params, diagnostics, result.artifacts(), misfit=misfit,
+                                observed_points=observation.points)

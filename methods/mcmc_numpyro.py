@@ -104,10 +104,12 @@ class _NumPyroMethod(SampledLatentMethod):
         p = self.params
         enable_compilation_cache()
         fn, data = jax_potential_of_data(posterior.atlas, posterior.observation, zeta2=p.zeta2, prior=p.prior,
-                                         sigma=p.sigma, likelihood=p.likelihood, infer_noise=p.infer_noise)
+                                         sigma=p.sigma, likelihood=p.likelihood, infer_noise=p.infer_noise,
+                                         zeta2_max=p.zeta2_max)
         kernel, evals = self.kernel(posterior, init)
         # what fixes `fn` apart from the observation's values (see jax_potential_of_data)
-        reuse = (posterior.atlas, p.zeta2, p.prior, p.sigma, p.likelihood, p.infer_noise, len(posterior.observation))
+        reuse = (posterior.atlas, p.zeta2, p.prior, p.sigma, p.likelihood, p.infer_noise, p.zeta2_max,
+                 len(posterior.observation))
         result = run_numpyro(fn, init, kernel, Schedule(p.warmup, p.samples, p.chain_method), seed=seed,
                              data=data, reuse=reuse)
         result.grad_evals += evals

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from shapeuq.core import registry as core
-from shapeuq.core.params import ParamError, coerce, function_specs
+from shapeuq.core.params import ParamError, coerce, function_specs, key_values
 from shapeuq.runners import discovery
 
 if sys.version_info >= (3, 11):
@@ -254,9 +254,22 @@ def atlas_digest(atlas: str, check: _Checker) -> str:
         raise check.fail("atlas", str(exc)) from None
 
 
-def _check_needs(cls: Any, check: _Checker, where: str) -> None:
-    """The resources the method's `needs` name are registered (a method declares what it loads)."""
-    unknown = sorted(n for n in cls.needs if n not in BUILTIN_NEEDS and n not in core.RESOURCES)
+def missing_resource(names: list[str], atlas: str) -> str | None:
+    """Why a needed resource cannot be loaded (its `missing(spec)`, naming the command that makes it;
+    the spec is the suite's atlas), or None: the cells that need it are then unavailable (skipped,
+    with that reason) instead of failing in a worker."""
+    for name in names:
+        res = core.RESOURCES.get(name)
+        reason = res.missing(atlas) if hasattr(res, "missing") else None
+        if reason:
+            return f"MethodUnavailable: {reason}"
+    return None
+
+
+def _check_needs(cls: Any, needs: frozenset[str], check: _Checker, where: str) -> None:
+    """The resources a method needs (`Method.needs_for` its parameters) are registered (a method
+    declares what it loads)."""
+    unknown = sorted(n for n in needs if n not in BUILTIN_NEEDS and n not in core.RESOURCES)
     if unknown:
         raise check.fail(where, f"method {cls.name!r} needs {', '.join(unknown)}, which no module registers as a "
                                 f"resource; registered: {', '.join(core.RESOURCES.names()) or '(none)'} "
@@ -364,14 +377,16 @@ def _method_and_scenario_variants(exp_name: str, table: dict, timeout_s: float, 
     methods: list[MethodVariant] = []
     for entry, ewhere, mname in _entries(table, "methods", core.METHODS, check, where):
         cls = core.METHODS.get(mname)
-        _check_needs(cls, check, f"{ewhere}.method")
+        _check_needs(cls, cls.needs, check, f"{ewhere}.method")
         m_timeout = check.positive(entry.get("timeout_s", timeout_s), f"{ewhere}.timeout_s")
         for label, values in _variants(entry, "methods", check, ewhere):
             try:
                 params = cls.make_params(values, where=f"{path}: {ewhere}.params")
             except (ValueError, TypeError) as exc:
                 raise SuiteError(str(exc)) from None
-            methods.append((mname, label, json.loads(canonical_json(dataclasses.asdict(params))), m_timeout))
+            values = json.loads(canonical_json(key_values(params)))
+            _check_needs(cls, cls.needs_for(values) - cls.needs, check, f"{ewhere}.params")
+            methods.append((mname, label, values, m_timeout))
     scenarios: list[ScenarioVariant] = []
     for entry, ewhere, sname in _entries(table, "scenarios", core.SCENARIOS, check, where):
         for label, values in _variants(entry, "scenarios", check, ewhere):
@@ -438,12 +453,13 @@ def _experiment_cells(exp_name: str, table: Any, defaults: dict, check: _Checker
     cells: list[Cell] = []
     for mname, mlabel, mparams, m_timeout in methods:
         cls = core.METHODS.get(mname)
-        unavailable = discovery.method_unavailable(mname)
+        resources = sorted(n for n in cls.needs_for(mparams) if n in core.RESOURCES)
+        unavailable = discovery.method_unavailable(mname) or missing_resource(resources, atlas)
         inputs = cls.input_digests(mparams, str(atlas_path(atlas))) if atlas_sha256 != "missing" else {}
         for sname, slabel, sparams in scenarios:
             modules = tuple(dict.fromkeys(
                 base_modules + [discovery.origin("scenarios", sname), discovery.origin("methods", mname)]
-                + [discovery.origin("resources", n) for n in sorted(cls.needs) if n in core.RESOURCES]))
+                + [discovery.origin("resources", n) for n in resources]))
             for shape in settings.shapes:
                 for rep in range(settings.repetitions):
                     cells.append(Cell(

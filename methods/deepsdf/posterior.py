@@ -7,8 +7,8 @@ Potential (half of eq. 11, i.e. -log p(z | Y) up to a constant; residuals r_k in
 
 with r_k = S(x_k, z)_{j_k} - s_k and (mu, Sigma) = atlas.prior(prior, sigma).
 
-Noise inference samples zeta^2 ~ U(0, 10) jointly with z through the unconstrained
-u = logit(zeta^2 / 10). Its potential adds the likelihood's normaliser and the Jacobian:
+Noise inference samples zeta^2 ~ U(0, zeta2_max) (the paper: 10 mm^2) jointly with z through the
+unconstrained u = logit(zeta^2 / zeta2_max). Its potential adds the likelihood's normaliser and the Jacobian:
 
     U(z, u) = U(z; zeta^2(u)) + 0.5 n log zeta^2 - log |d zeta^2 / du|,
 
@@ -33,20 +33,24 @@ PRIORS = ("paper", "data", "data-lw")  # see Atlas.prior
 # What a sampled reconstruction's predictive is: "latent" (the paper: S(x, z) over the draws z) or
 # "observation" (the model's posterior predictive of a signed-distance value, S(x, z) + N(0, zeta^2)
 # with each draw's zeta^2: the noise term of eq. (7) then carries what the atlas cannot represent), or
-# "misfit" (S(x, z) + e(x), the misfit field fitted on validation hearts; see `misfit.py`).
+# "misfit" (S(x, z) + e(x), the misfit field fitted on validation hearts; see `misfit_model.py`).
 PREDICTIVES = ("latent", "observation", "misfit")
-ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2
+ZETA2_MAX = 10.0  # the paper's U(0, 10) prior on zeta^2: the default upper bound `zeta2_max`
 
 
 @dataclass(frozen=True)
 class PosteriorParams:
     """The posterior's settings, shared by every DeepSDF method's Params: the noise variance zeta2
-    (mm^2), the prior ("paper" | "data") with its sigma (None: the training sigma) and the likelihood."""
+    (mm^2), the prior ("paper" | "data") with its sigma (None: the training sigma), the likelihood and
+    the upper bound of the noise prior U(0, zeta2_max) (used by noise inference; in a cell's key only
+    when it differs from the paper's 10 mm^2)."""
 
     zeta2: float = param(1.0, above=0.0, doc="the noise variance in mm^2")
     prior: str = param("paper", choices=PRIORS)
     sigma: float | None = param(None, above=0.0, doc="omit it for the training sigma")
     likelihood: str = param("mean", choices=LIKELIHOODS)
+    zeta2_max: float = param(ZETA2_MAX, above=0.0, keyed="non-default",
+                             doc="the upper bound (mm^2) of the noise prior zeta^2 ~ U(0, zeta2_max)")
 
 
 def check_model(prior: str, likelihood: str) -> None:
@@ -77,16 +81,17 @@ def _noise_terms(n_obs: int, likelihood: str) -> int:
     return n_obs if likelihood == "sum" else 1
 
 
-def zeta2_from_unconstrained(u) -> np.ndarray:
-    """zeta^2 = 10 sigmoid(u), for samples of the unconstrained noise coordinate (numpy)."""
-    return ZETA2_MAX / (1.0 + np.exp(-np.asarray(u, dtype=np.float64)))
+def zeta2_from_unconstrained(u, zeta2_max: float = ZETA2_MAX) -> np.ndarray:
+    """zeta^2 = zeta2_max sigmoid(u), for samples of the unconstrained noise coordinate (numpy)."""
+    return zeta2_max / (1.0 + np.exp(-np.asarray(u, dtype=np.float64)))
 
 
-def zeta2_to_unconstrained(zeta2: float) -> float:
+def zeta2_to_unconstrained(zeta2: float, zeta2_max: float = ZETA2_MAX) -> float:
     """Inverse of `zeta2_from_unconstrained` (for initialising the noise coordinate)."""
-    if not 0.0 < zeta2 < ZETA2_MAX:
-        raise ValueError(f"zeta2 must lie in (0, {ZETA2_MAX}) for noise inference, got {zeta2}")
-    p = zeta2 / ZETA2_MAX
+    if not 0.0 < zeta2 < zeta2_max:
+        raise ValueError(f"zeta2 must lie in (0, zeta2_max = {zeta2_max}) for noise inference, got {zeta2}; "
+                         "lower zeta2 or raise zeta2_max")
+    p = zeta2 / zeta2_max
     return float(math.log(p) - math.log1p(-p))
 
 
@@ -95,12 +100,12 @@ class TorchPosterior:
 
     `potential(z)` takes z (D,) -> scalar or (M, D) -> (M,); `zeta2` (mm^2) may be overridden per
     call (a float or a tensor, e.g. for noise inference). `potential_noise(theta)` is the joint
-    potential of theta = (z, u) with zeta^2 = 10 sigmoid(u) (see the module docstring).
+    potential of theta = (z, u) with zeta^2 = zeta2_max sigmoid(u) (see the module docstring).
     A batched call of M codes counts M evaluations.
     """
 
     def __init__(self, atlas: Any, observation: Observation, zeta2: float = 1.0, prior: str = "paper",
-                 sigma: float | None = None, likelihood: str = "mean"):
+                 sigma: float | None = None, likelihood: str = "mean", zeta2_max: float = ZETA2_MAX):
         import torch
 
         check_model(prior, likelihood)
@@ -112,6 +117,7 @@ class TorchPosterior:
         self.prior = prior
         self.sigma = sigma
         self.likelihood = likelihood
+        self.zeta2_max = float(zeta2_max)
         self.latent_dim = int(atlas.latent_dim)
         self.n_obs = len(observation)
         self.points = torch.as_tensor(observation.points, dtype=torch.float32)
@@ -150,14 +156,14 @@ class TorchPosterior:
         return u.detach(), g
 
     def potential_noise(self, theta):
-        """Joint potential of theta = (z, u) (D+1,) or (M, D+1), zeta^2 = 10 sigmoid(u) ~ U(0, 10)."""
+        """Joint potential of theta = (z, u) (D+1,) or (M, D+1), zeta^2 = zeta2_max sigmoid(u) ~ U(0, zeta2_max)."""
         import torch
         from torch.nn.functional import logsigmoid
 
         z, u = theta[..., :-1], theta[..., -1]
-        zeta2 = ZETA2_MAX * torch.sigmoid(u)
+        zeta2 = self.zeta2_max * torch.sigmoid(u)
         n = _noise_terms(self.n_obs, self.likelihood)
-        log_jac = math.log(ZETA2_MAX) + logsigmoid(u) + logsigmoid(-u)
+        log_jac = math.log(self.zeta2_max) + logsigmoid(u) + logsigmoid(-u)
         return self.potential(z, zeta2) + 0.5 * n * torch.log(zeta2) - log_jac
 
 
@@ -173,13 +179,13 @@ class JointNoisePosterior:
 
 def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior: str = "paper",
                   sigma: float | None = None, likelihood: str = "mean",
-                  infer_noise: bool = False) -> Callable:
+                  infer_noise: bool = False, zeta2_max: float = ZETA2_MAX) -> Callable:
     """The JAX twin of `TorchPosterior`: a pure, jit-able function of a flat float32 vector.
 
     infer_noise=False: `fn(z, zeta2=None)` (zeta2 defaults to the given one; may be traced).
     infer_noise=True: `fn(theta)` with theta = (z, u), the joint potential of `potential_noise`.
     """
-    fn, data = jax_potential_of_data(atlas, observation, zeta2, prior, sigma, likelihood, infer_noise)
+    fn, data = jax_potential_of_data(atlas, observation, zeta2, prior, sigma, likelihood, infer_noise, zeta2_max)
     if infer_noise:
         return lambda theta: fn(theta, data)
     return lambda z, zeta2=None: fn(z, data, zeta2)
@@ -187,7 +193,7 @@ def jax_potential(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior:
 
 def jax_potential_of_data(atlas: Any, observation: Observation, zeta2: Any = 1.0, prior: str = "paper",
                           sigma: float | None = None, likelihood: str = "mean",
-                          infer_noise: bool = False) -> tuple[Callable, tuple]:
+                          infer_noise: bool = False, zeta2_max: float = ZETA2_MAX) -> tuple[Callable, tuple]:
     """(fn(theta, data), data): `jax_potential` with the observation as an argument, not a constant.
 
     A jitted program over `fn` then depends on the observation's size only, so NumPyro compiles
@@ -224,8 +230,8 @@ def jax_potential_of_data(atlas: Any, observation: Observation, zeta2: Any = 1.0
 
     def potential_noise(theta, data):
         z, u = theta[:-1], theta[-1]
-        zeta2_u = ZETA2_MAX * jax.nn.sigmoid(u)
-        log_jac = math.log(ZETA2_MAX) + jax.nn.log_sigmoid(u) + jax.nn.log_sigmoid(-u)
+        zeta2_u = zeta2_max * jax.nn.sigmoid(u)
+        log_jac = math.log(zeta2_max) + jax.nn.log_sigmoid(u) + jax.nn.log_sigmoid(-u)
         return potential(z, data, zeta2_u) + 0.5 * n_noise * jnp.log(zeta2_u) - log_jac
 
     return potential_noise, data

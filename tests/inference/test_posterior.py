@@ -77,3 +77,27 @@ def test_clear_errors(linear_atlas, make_obs):
         jax_potential(linear_atlas, obs, prior="flat")
     with pytest.raises(ValueError, match="zeta2"):
         zeta2_to_unconstrained(12.0)
+
+
+@pytest.mark.parametrize("zeta2_max", [10.0, 40.0])
+def test_noise_prior_bound_is_a_parameter(linear_atlas, make_obs, zeta2_max):
+    """zeta^2 ~ U(0, zeta2_max): the Jacobian of zeta2 = zeta2_max sigmoid(u) is zeta2 (1 - zeta2 / zeta2_max),
+    and the transform round-trips for values the paper's bound of 10 refuses."""
+    from shapeuq.methods.deepsdf.posterior import zeta2_from_unconstrained
+
+    obs = make_obs(linear_atlas, k=30)
+    z = np.random.default_rng(5).normal(size=linear_atlas.latent_dim)
+    zeta2 = 0.7 * zeta2_max
+    u = zeta2_to_unconstrained(zeta2, zeta2_max)
+    assert float(zeta2_from_unconstrained(u, zeta2_max)) == pytest.approx(zeta2, rel=1e-12)
+    theta = np.append(z, u).astype(np.float32)
+    post = TorchPosterior(linear_atlas, obs, likelihood="sum", zeta2_max=zeta2_max)
+    u_t = float(post.potential_noise(torch.tensor(theta)))
+    u_j = float(jax_potential(linear_atlas, obs, likelihood="sum", infer_noise=True, zeta2_max=zeta2_max)(theta))
+    expected = (_numpy_potential(linear_atlas, obs, z, zeta2, "paper", None, "sum")
+                + 0.5 * 30 * np.log(zeta2) - np.log(zeta2 * (1 - zeta2 / zeta2_max)))
+    assert u_t == pytest.approx(expected, rel=1e-4)
+    assert u_j == pytest.approx(expected, rel=1e-4)
+    if zeta2_max > 10:
+        with pytest.raises(ValueError, match="zeta2_max"):
+            zeta2_to_unconstrained(zeta2)  # the default bound of 10 refuses 28 mm^2
