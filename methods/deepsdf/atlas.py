@@ -27,6 +27,7 @@ NAMED = ("tiny", "default", "paper")
 _CHUNK_FLOATS = 1 << 22  # hidden activations per batch in numpy evaluation (~16 MB of float32)
 _JAX_ROWS = 1 << 13  # (latent, point) pairs per jitted batch: 8 MB of activations at width 256 stay in cache
 ENGINES = ("auto", "jax", "torch")
+MESH_MARGIN_MM = 10.0  # room beyond the outermost observed point: an RV endocardial contour's epicardium and its closing
 
 
 def _pow2_floor(n: float) -> int:
@@ -248,6 +249,19 @@ class Atlas:
         if box is not None:
             return np.asarray(box, dtype=np.float64)
         return np.stack([self.center - self.scale, self.center + self.scale])
+
+    def bounds_for(self, points_mm: np.ndarray | None, margin_mm: float = MESH_MARGIN_MM) -> np.ndarray:
+        """The meshing box of a fit to `points_mm`: the training box (`default_bounds`), each side that
+        an observed point lies beyond moved out to that point plus `margin_mm`, so that a heart larger
+        than the training hearts is meshed whole, not cut open. Points inside the box keep it exactly."""
+        box = self.default_bounds()
+        if points_mm is None or len(points_mm) == 0:
+            return box
+        pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(pts)):
+            raise ValueError("observed points must be finite to set the meshing box")
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return np.stack([np.where(lo < box[0], lo - margin_mm, box[0]), np.where(hi > box[1], hi + margin_mm, box[1])])
 
     def grid(self, z: np.ndarray, resolution: int = 128, bounds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(sdf_mm grid (n, n, n, 4), bounds (2, 3)) on a regular grid for meshing; the last one is cached.

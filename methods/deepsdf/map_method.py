@@ -112,4 +112,4 @@ class DeepSDFMAP(Method):
         artifacts = {"latent_map": z_best.numpy(), "map_optima": all_z.numpy(),
                      "map_objective_values": vals, "map_inits": inits}
         return LatentReconstruction(atlas, z_best.numpy(), mesh_resolution=p.mesh_resolution,
-                                    diagnostics=diagnostics, artifacts=artifacts)
+                                    diagnostics=diagnostics, artifacts=artifacts, observed_points=observation.points)

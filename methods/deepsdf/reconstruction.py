@@ -24,6 +24,7 @@ class LatentReconstruction(Reconstruction):
     noise_var: None (the predictive is S(x, z) over the samples) or the noise variance in mm^2 of
         each sample, (S,) or a scalar: the predictive adds N(0, noise_var) to each sample's value,
         with draws seeded by the query points (the same points give the same numbers).
+    observed_points: the fitted points (mm), or None; the mesh box grows to hold them (`Atlas.bounds_for`).
     misfit: None, or (MisfitModel, the Observation): the predictive adds N(0, v(x)) to each
         sample, v from the distance to the nearest observed point, the surface, the samples' std,
         the position in the atlas's frame and how well the draws fit the observed points.
@@ -32,7 +33,8 @@ class LatentReconstruction(Reconstruction):
     def __init__(self, atlas: Any, z_samples: np.ndarray, *, z_mesh: np.ndarray | None = None,
                  mesh_resolution: int = 128, covers: tuple[int, ...] = tuple(range(len(SURFACES))),
                  diagnostics: dict[str, Any] | None = None, artifacts: dict[str, np.ndarray] | None = None,
-                 noise_var: np.ndarray | float | None = None, misfit: tuple[Any, Any] | None = None):
+                 noise_var: np.ndarray | float | None = None, misfit: tuple[Any, Any] | None = None,
+                 observed_points: np.ndarray | None = None):
         super().__init__(covers, diagnostics, artifacts)
         z = np.asarray(z_samples, dtype=np.float32)
         d = atlas.latent_dim
@@ -54,6 +56,7 @@ class LatentReconstruction(Reconstruction):
         if misfit is not None and (self.is_point or noise_var is not None):
             raise ValueError("the misfit field needs posterior samples and replaces the observation noise")
         self.misfit = misfit
+        self.observed_points = observed_points
         self._rho: float | None = None
 
     @property
@@ -101,4 +104,7 @@ class LatentReconstruction(Reconstruction):
         return self._rho
 
     def _mesh(self, surface: int, resolution: int | None) -> tuple[np.ndarray, np.ndarray]:
-        return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution)
+        if self.observed_points is None:
+            return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution)
+        return self.atlas.mesh(self.z_mesh, surface, resolution or self.mesh_resolution,
+                               bounds=self.atlas.bounds_for(self.observed_points))
