@@ -134,7 +134,9 @@ METRICS = Registry("metric")  # name -> MetricSpec (one per column)
 METRIC_FUNCTIONS = Registry("metric function")  # name -> fn(shape, observation, reconstruction, **opts)
 EXPERIMENTS = Registry("experiment")
 # name -> what a method's `needs` may name and the harness loads for it (e.g. "atlas"): a class with
-# classmethods path(spec), digest(spec) and load(spec); see `core.types.Method.needs`
+# classmethods path(spec), digest(spec) and load(spec), and optionally missing(spec) (why it cannot be
+# loaded, naming the command that makes it, or None; the suite asks when it loads); the spec is the
+# suite's `atlas`; see `core.types.Method.needs`
 RESOURCES = Registry("resource")
 
 method = METHODS

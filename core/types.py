@@ -317,13 +317,15 @@ class Context:
     """What a method may use besides the observation.
 
     `truth` (the ground-truth Shape) is handed only to methods whose `needs` contains "truth"
-    (the reference rows); `atlas` (the registered resource of that name) only to methods that need one.
+    (the reference rows); `atlas` and `misfit` (the registered resources of those names: the DeepSDF
+    atlas, the misfit models fitted beside it) only to cells whose method needs them.
     """
 
     seed: int = 0
     threads: int = 1
     atlas: Any = None
     truth: Any = None
+    misfit: Any = None
 
     def rng(self, *salt: int) -> np.random.Generator:
         """A numpy Generator derived from the cell seed (and optional salt words)."""
@@ -355,7 +357,8 @@ class Method(abc.ABC):
                  ranges with `core.params.param`, cross-field rules in `Params.validate()`
       needs      what it needs: "normals", "truth" (reference rows) or a registered resource
                  (`core.registry.RESOURCES`, e.g. "atlas"), which the harness loads into the Context
-                 (once per worker) and the suite checks when it loads
+                 (once per worker) and the suite checks when it loads; `needs_for(params)` adds
+                 what only some parameters need (e.g. the misfit models for predictive="misfit")
       requires   importable module names; missing ones make the method "unavailable"
       version    code version; bump it when results change, so that cached cells recompute
       reference  True for reference rows (oracle, overconfident) that know the truth
@@ -412,6 +415,12 @@ class Method(abc.ABC):
             except ValueError as exc:
                 raise ValueError(f"{where + ': ' if where else ''}{cls.name}: {exc}") from None
         return params
+
+    @classmethod
+    def needs_for(cls, params: dict[str, Any]) -> frozenset[str]:
+        """What a cell with these parameters (a suite's canonical values) needs: `needs`, plus what a
+        subclass declares for some parameter values only."""
+        return frozenset(cls.needs)
 
     @classmethod
     def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:

@@ -149,16 +149,17 @@ def observe(cell: Cell) -> tuple[Any, Observation]:
 
 def build(cell: Cell, shape: Any) -> tuple[Method, Context]:
     """The cell's method with its parameters (coerced and checked once), and its context: the seed,
-    the resources its `needs` name (the cell's field of that name is the spec, e.g. `cell.atlas`;
-    loaded once per worker) and the truth when it needs it. A resource that cannot be loaded
-    (MethodUnavailable, e.g. an atlas not trained yet) raises `Refused`."""
+    the resources it needs with these parameters (`Method.needs_for`; each resource's spec is the
+    suite's `cell.atlas`; loaded once per worker) and the truth when it needs it. A resource that
+    cannot be loaded (MethodUnavailable, e.g. an atlas not trained yet) raises `Refused`."""
     cls = core.METHODS.get(cell.method)
     method = cls(cls.make_params(cell.params))
+    needs = cls.needs_for(cell.params)
     try:
-        resources = {n: load_resource(n, getattr(cell, n)) for n in sorted(cls.needs) if n in core.RESOURCES}
+        resources = {n: load_resource(n, cell.atlas) for n in sorted(needs) if n in core.RESOURCES}
     except (ObservationError, MethodUnavailable) as exc:
         raise Refused(f"{type(exc).__name__}: {exc}") from None
-    context = Context(seed=cell.method_seed(), threads=1, truth=shape if "truth" in cls.needs else None, **resources)
+    context = Context(seed=cell.method_seed(), threads=1, truth=shape if "truth" in needs else None, **resources)
     return method, context
 
 

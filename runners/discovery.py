@@ -35,13 +35,14 @@ BUILTIN_MODULES: tuple[str, ...] = (
     "shapeuq.methods.references",
     "shapeuq.methods.deepsdf.map_method",
     "shapeuq.methods.laplace",
+    "shapeuq.methods.calibrated",
     "shapeuq.methods.mcmc_pyro",
     "shapeuq.methods.mcmc_numpyro",
     "shapeuq.methods.baselines.spsr",
     "shapeuq.methods.baselines.bssd",
     "shapeuq.methods.baselines.geospsr",
     "shapeuq.methods.deepsdf.draws",
-    "shapeuq.methods.deepsdf.atlas_resource",
+    "shapeuq.methods.deepsdf.resources",
 )
 #: discovery imports every module of this package (the layer above the runners: named, never imported here)
 EXPERIMENT_PACKAGE = "shapeuq.experiments"

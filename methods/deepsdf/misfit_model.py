@@ -172,31 +172,50 @@ def input_digests(params: dict[str, Any], atlas_path: str) -> dict[str, str]:
     return {"misfit_sha256": file_sha256(file) if file.is_file() else "missing"}
 
 
-_MODELS: dict[str, dict[str, Any]] = {}
+def _fix(atlas: str) -> str:
+    return (f"fit it with `shapeuq fit-misfit --atlas {atlas}` (runs the method on the cohort's val split); "
+            "or use predictive='latent' / 'observation'")
 
 
-def _models(file: Path) -> dict[str, Any]:
-    """The models of a `<atlas>.misfit.json`, parsed once per version of the file (a worker's cells share it)."""
-    digest = file_sha256(file)
-    if digest not in _MODELS:
-        _MODELS[digest] = json.loads(file.read_text())["models"]
-    return _MODELS[digest]
+def missing_models(atlas: str, atlas_path: str | Path) -> str | None:
+    """Why atlas `atlas` (a shipped name or a checkpoint path) has no misfit model file, naming the
+    command that writes it; None when the file is there."""
+    file = misfit_path(atlas_path)
+    return None if file.is_file() else f"no misfit model for atlas {atlas!r} ({file} is missing); {_fix(atlas)}"
+
+
+class MisfitModels:
+    """The models of one `<atlas>.misfit.json`, parsed once: what the "misfit" resource gives a cell
+    (`methods/deepsdf/resources.py`; a worker keeps it across cells). `atlas` is the suite's spec (a
+    shipped name or a checkpoint path); MethodUnavailable, naming the fix, when the file is missing."""
+
+    def __init__(self, atlas: str, atlas_path: str | Path):
+        self.atlas, self.atlas_path = str(atlas), Path(atlas_path)
+        reason = missing_models(self.atlas, self.atlas_path)
+        if reason is not None:
+            raise MethodUnavailable(reason)
+        self.file = misfit_path(self.atlas_path)
+        self.entries: dict[str, Any] = json.loads(self.file.read_text())["models"]
+
+    def model(self, key: str) -> MisfitModel:
+        """The model for `key`; MethodUnavailable (naming the fix) if the file has none, or one fitted
+        for another version of the atlas."""
+        entry = self.entries.get(key)
+        if entry is None:
+            raise MethodUnavailable(f"{self.file} has no misfit model for {key}; {_fix(self.atlas)}")
+        if self.atlas_path.is_file() and entry.get("atlas_sha256") != file_sha256(self.atlas_path):
+            raise MethodUnavailable(f"the misfit model for {key} in {self.file} was fitted for another version "
+                                    f"of atlas {self.atlas!r}; {_fix(self.atlas)}")
+        return MisfitModel.from_json(entry)
+
+
+def models_beside(atlas: Any) -> MisfitModels:
+    """The misfit models beside a loaded atlas's checkpoint (for a caller that builds its own Context)."""
+    from shapeuq.methods.deepsdf.atlas import resolve
+
+    return MisfitModels(atlas.name, Path(getattr(atlas, "path", None) or resolve(atlas.name)))
 
 
 def load_model(atlas: Any, key: str) -> MisfitModel:
     """The model for `key` beside the atlas's checkpoint; MethodUnavailable (naming the fix) if none fits."""
-    from shapeuq.methods.deepsdf.atlas import resolve
-
-    path = Path(getattr(atlas, "path", None) or resolve(atlas.name))
-    file = misfit_path(path)
-    fix = (f"fit it with `shapeuq fit-misfit --atlas {atlas.name}` (runs the method on the cohort's val split); "
-           "or use predictive='latent' / 'observation'")
-    if not file.is_file():
-        raise MethodUnavailable(f"no misfit model for atlas {atlas.name!r} ({file} is missing); {fix}")
-    entry = _models(file).get(key)
-    if entry is None:
-        raise MethodUnavailable(f"{file} has no misfit model for {key}; {fix}")
-    if path.is_file() and entry.get("atlas_sha256") != file_sha256(path):
-        raise MethodUnavailable(f"the misfit model for {key} in {file} was fitted for another version of atlas "
-                                f"{atlas.name!r}; {fix}")
-    return MisfitModel.from_json(entry)
+    return models_beside(atlas).model(key)

@@ -55,7 +55,7 @@ def test_a_method_needing_an_unregistered_resource_is_refused_when_the_suite_loa
                                                                                    monkeypatch):
     monkeypatch.setattr(METHODS.get("toy-mean"), "needs", frozenset({"latent-library"}))
     with pytest.raises(SuiteError, match=r"methods\[0\].method: method 'toy-mean' needs latent-library, which no "
-                                         r"module registers as a resource; registered: atlas"):
+                                         r"module registers as a resource; registered: atlas, misfit"):
         load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'])))
 
 
@@ -71,3 +71,43 @@ def test_a_cells_parameters_are_checked_once(discovered, tmp_path, monkeypatch):
     assert dataclasses.asdict(method.params) == cell.params and context.seed == cell.method_seed()
     built = type(method)(type(method).Params(jitter=0.5))  # Params built in code are still checked
     assert calls == ["coerce", "check_values"] and built.params.jitter == 0.5
+
+
+def _misfit_suite(tmp_path, atlas):
+    return toy_suite(tmp_path, ['method = "laplace"\nlabel = "latent"',
+                                'method = "laplace"\nlabel = "misfit"\nparams = { predictive = "misfit" }'],
+                     extra=f'atlas = "{atlas}"')
+
+
+def test_a_missing_misfit_model_makes_its_cells_unavailable_when_the_suite_loads(discovered, tmp_path):
+    """The method declares the misfit models for predictive="misfit" only (`needs_for`); the suite asks
+    the resource whether they are there and names the command that fits them."""
+    cells = load_suite(str(_misfit_suite(tmp_path, "tiny"))).cells
+    by_label = {c.method_label: c for c in cells}
+    assert not (RESOURCES.get("atlas").path("tiny").parent / "tiny.misfit.json").exists()
+    assert by_label["latent"].unavailable is None
+    assert "shapeuq fit-misfit --atlas tiny" in by_label["misfit"].unavailable
+    assert by_label["misfit"].inputs["misfit_sha256"] == "missing"
+    assert "shapeuq.methods.deepsdf.resources" in by_label["misfit"].modules
+
+
+def test_the_worker_hands_the_misfit_models_in_the_context_loaded_once(discovered, tmp_path, monkeypatch):
+    from shapeuq.methods.deepsdf.atlas import resolve
+    from shapeuq.methods.deepsdf.misfit_model import N_THETA, MisfitModel, MisfitModels, model_key, save_models
+
+    ckpt = tmp_path / "mine.safetensors"
+    for ext in (".safetensors", ".json"):
+        ckpt.with_suffix(ext).write_bytes(resolve("tiny").with_suffix(ext).read_bytes())
+    cells = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells if c.method_label == "misfit"]
+    key = model_key("laplace", METHODS.get("laplace").make_params(cells[0].params))
+    save_models(ckpt, {key: MisfitModel([0.1] * N_THETA, {"method": "laplace"})})
+    cells = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells if c.method_label == "misfit"]
+    assert len(cells) >= 2 and all(c.unavailable is None for c in cells)
+    assert cells[0].inputs["misfit_sha256"] == RESOURCES.get("misfit").digest(str(ckpt)) != "missing"
+    monkeypatch.setattr(cell_mod, "_RESOURCES", {})
+    contexts = [cell_mod.build(c, shape=None)[1] for c in cells[:2]]
+    assert isinstance(contexts[0].misfit, MisfitModels) and contexts[1].misfit is contexts[0].misfit
+    assert contexts[0].misfit.model(key).theta == pytest.approx([0.1] * N_THETA)
+    (latent,) = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells
+                 if c.method_label == "latent"][:1]
+    assert cell_mod.build(latent, shape=None)[1].misfit is None
