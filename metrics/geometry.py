@@ -147,23 +147,24 @@ def reconstruction_mesh(reconstruction, surface: int, resolution: int | None) ->
                            "all, or too few points for a surface fit); a finer mesh resolution may find it")
 
 
+# the surface distances: column prefix, name, and how it is computed
+_DISTANCES = (("cd", "Chamfer distance", "unsquared, symmetric"), ("hd", "Hausdorff distance", "max of directed maxima"),
+              ("hd95", "HD95", "max of directed 95th percentiles"))
+
+
 def _geometry_columns() -> list[MetricSpec]:
-    cols = [
-        MetricSpec("cd_mm", "mm", "lower", "Chamfer distance (unsquared, symmetric), mean over covered surfaces"),
-        MetricSpec("hd_mm", "mm", "lower", "Hausdorff distance (max of directed maxima), mean over covered surfaces"),
-        MetricSpec("hd95_mm", "mm", "lower", "HD95 (max of directed 95th percentiles), mean over covered surfaces"),
+    """Each distance as a mean over the covered surfaces, the two mesh-node columns, then each
+    distance per surface."""
+    cols = [MetricSpec(f"{key}_mm", "mm", "lower", f"{name} ({how}), mean over covered surfaces")
+            for key, name, how in _DISTANCES]
+    cols += [
         MetricSpec("abs_sdf_nodes_mm", "mm", "lower",
                    "mean |true SDF| at the reconstruction mesh's nodes, pooled over covered surfaces"),
         MetricSpec("surfaces_unmeshed", "", "lower",
                    "covered surfaces whose reconstruction gave no mesh (left out of the means above)"),
     ]
-    for s in SURFACES:
-        cols += [
-            MetricSpec(f"cd_{s}_mm", "mm", "lower", f"Chamfer distance of {s}"),
-            MetricSpec(f"hd_{s}_mm", "mm", "lower", f"Hausdorff distance of {s}"),
-            MetricSpec(f"hd95_{s}_mm", "mm", "lower", f"HD95 of {s}"),
-        ]
-    return cols
+    return cols + [MetricSpec(f"{key}_{s}_mm", "mm", "lower", f"{name} of {s}") for s in SURFACES
+                   for key, name, _ in _DISTANCES]
 
 
 @metric("geometry", columns=_geometry_columns())
