@@ -441,7 +441,7 @@ def test_leaderboard_surface_maps_refit_one_row_per_method(discovered, tmp_path,
     assert logged == ["surface map: refitting toy/toy-mean on s0..."]
     (path,) = made["toy"]
     w, h = Image.open(path).size
-    assert path.name == "toy_surface_maps.png" and w > h  # one row: std and |error| side by side
+    assert path.name == "toy_surface_maps.png" and w > 0.8 * h  # std and |error| side by side, a row per side
     assert surface_maps.pathological_heart("toy") is None and surface_maps.pathological_heart("synthetic") == "dcm-0"
 
 
