@@ -33,13 +33,14 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import t as t_dist
 
 from shapeuq.core.status import Status
 from shapeuq.experiments import fit_misfit
 from shapeuq.experiments import predictive_fit as pf
 
 BASE = "laplace"
-TEMPERATURES = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
+TEMPERATURES = (0.5, 1.0, 1.7, 3.0, 10.0, 30.0, 100.0, 300.0)
 LEVEL = 0.9
 ALPHA = 0.2
 TRUTH_POINTS = 500  # per surface, as `calibration_truth` scores them
@@ -68,7 +69,7 @@ def collect(store, suites: list[str]) -> dict[tuple[float, str, str], dict]:
                 continue
             cell = {name: store.load_array(arts[f"misfit_{name}"]) for name in ARRAYS}
             cell.update(crps_samples=row["metrics"].get("crps_mm"), latents=store.load_array(arts["latent_samples"]),
-                        cpu_s=row["diagnostics"].get("time.total_s", 0.0), params=row["params"], key=row["key"])
+                        wall_s=row["diagnostics"].get("time.total_s", 0.0), params=row["params"], key=row["key"])
             out[(float(row["params"]["zeta2"]), row["shape"], row["scenario"])] = cell
     return out
 
@@ -151,7 +152,9 @@ def _pair(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 def cross_validate(atlas, cells: dict, grid: tuple[float, ...], scenarios: list[str]) -> dict:
     """Leave-one-heart-out: per held-out val heart, each predictive fitted on the other hearts and its
-    CRPS on the held-out heart's cells (per scenario); the misfit parameters' jackknife errors."""
+    CRPS on the held-out heart's cells (per scenario); the misfit parameters fitted on every heart,
+    their jackknife standard errors over the leave-one-out fits and the t-interval (n - 1 degrees of
+    freedom) they give."""
     base = {k: c for k, c in cells.items() if k[0] == 1.0}
     hearts = sorted({k[1] for k in base})
     temp_scenario = scenarios[0]
@@ -178,6 +181,8 @@ def cross_validate(atlas, cells: dict, grid: tuple[float, ...], scenarios: list[
             if sc == temp_scenario and (t_star, h, sc) in cells:
                 held[sc]["tempered"].append(pf.mean_crps(*_pair(cells[(t_star, h, sc)])))
     mean, se = pf.jackknife(np.array(thetas))
+    full = _misfit_fit(atlas, list(base.values())).theta  # what `shapeuq fit-misfit` fits from these cells
+    half = t_dist.ppf(0.975, len(hearts) - 1) * se
     per_scenario = {}
     for sc, d in held.items():
         means = {name: float(np.mean(v)) for name, v in d.items() if name != "heart"}
@@ -185,7 +190,9 @@ def cross_validate(atlas, cells: dict, grid: tuple[float, ...], scenarios: list[
                                                                if n != "heart"}, "mean_crps_mm": means}
     return {"scenarios": per_scenario, "temperatures": temps, "inflations": infls,
             "misfit_theta_loho": [list(map(float, t)) for t in thetas],
-            "misfit_theta_jackknife_mean": mean.tolist(), "misfit_theta_jackknife_se": se.tolist()}
+            "misfit_theta": full.tolist(), "misfit_theta_jackknife_mean": mean.tolist(),
+            "misfit_theta_jackknife_se": se.tolist(),
+            "misfit_theta_interval95": [[float(a - b), float(a + b)] for a, b in zip(full, half)]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -273,12 +280,12 @@ def main(argv: list[str] | None = None) -> int:
     t_samples = [float(np.mean([cells[(t, h, temp_scenario)]["crps_samples"] for h in temp_hearts])) for t in grid]
     cv = cross_validate(atlas, cells, grid, scenarios)
     fit_s = time.perf_counter() - fit_started
-    cpu_s = float(sum(c["cpu_s"] for c in cells.values()))
+    cells_wall_s = float(sum(c["wall_s"] for c in cells.values()))
     prov = {"method": BASE, "settings": fit_misfit.METHODS[BASE], "cohort": atlas.meta.get("cohort", {}).get("version"),
             "shapes": hearts, "scenarios": [f"{s}({p})" for s, p in fit_misfit.SCENARIOS],
             "atlas_sha256": file_sha256(atlas.path),
             "fitted_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "cells": len(cells), "cells_cpu_s": cpu_s, "fit_s": fit_s}
+            "cells": len(cells), "cells_wall_s": cells_wall_s, "fit_s": fit_s}
     entry = {
         **prov,
         "conformal": {"level": LEVEL, "alpha": args.alpha, "points": "gt_surface", "max_points": TRUTH_POINTS,
@@ -302,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
 def report(entry: dict, run_s: float) -> None:
     """The fitted numbers, readable."""
     say = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
-    say(f"  validation cells: {entry['cells']} ({entry['cells_cpu_s']:.0f} s of cell time; this run {run_s:.0f} s, "
+    say(f"  validation cells: {entry['cells']} ({entry['cells_wall_s']:.0f} s of cell wall time; this run {run_s:.0f} s, "
         f"fits {entry['fit_s']:.0f} s)")
     for sc in entry["conformal"]["scenarios"].values():
         say(f"  conformal {sc['scenario']}: n = {sc['n']}, k = {sc['k']}, P(coverage >= {LEVEL:g}) >= "
@@ -317,7 +324,9 @@ def report(entry: dict, run_s: float) -> None:
         say(f"  leave-one-heart-out {sc} ({len(d['hearts'])} hearts), held-out CRPS mm: "
             + ", ".join(f"{n} {m:.4f}" for n, m in d["mean_crps_mm"].items()))
     say(f"  LOHO temperatures {cv['temperatures']}, inflations {np.round(cv['inflations'], 3).tolist()}")
-    say(f"  misfit theta jackknife se {np.round(cv['misfit_theta_jackknife_se'], 3).tolist()}")
+    say(f"  misfit theta {np.round(cv['misfit_theta'], 3).tolist()}, jackknife se "
+        f"{np.round(cv['misfit_theta_jackknife_se'], 3).tolist()}; 95 % intervals "
+        + ", ".join(f"[{a:.2f}, {b:.2f}]" for a, b in cv["misfit_theta_interval95"]))
 
 
 if __name__ == "__main__":
