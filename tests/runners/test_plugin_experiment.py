@@ -40,5 +40,7 @@ def test_plugin_experiment_has_its_page_figure_and_finding(toy_board):
 
     assert f"written by code sha256 {publisher_digest()[:12]}" in page  # what tests/leaderboard/test_fresh.py compares
     readme = (toy_board / "README.md").read_text()
-    assert "**toy** — toy errors stay below 20 mm: **agrees**. 4 cells" in readme
+    # the toy suite has 2 hearts, fewer than a verdict needs: the line says so and what the check reads
+    assert "**toy** — toy errors stay below 20 mm: **not enough hearts (n=2)**" in readme
+    assert "the check reads 'agrees': 4 cells" in readme
     assert "Toy experiment (a plugin" in (toy_board / "index.html").read_text()
