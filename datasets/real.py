@@ -37,7 +37,7 @@ from shapeuq.core.registry import dataset
 from shapeuq.core.types import SURFACES, surface_index
 from shapeuq.datasets import bivme, closing, meshcheck
 from shapeuq.datasets.alignment import Landmarks, RigidTransform, to_atlas_frame
-from shapeuq.datasets.scenarios import estimate_normals
+from shapeuq.datasets.normals import estimate_normals
 from shapeuq.datasets.shape import Shape
 from shapeuq.datasets.slice_observation import SliceObservation
 

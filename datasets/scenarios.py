@@ -6,9 +6,8 @@ noise along the true outward normal, y = x + n(x) N(0, sigma^2) (the paper's eq.
 signed distance is 0 (the paper's s_k) and `true_points` holds the noise-free positions.
 
 Normals: "none"; "oracle" = the true normals at the noise-free points, each rotated by an
-angle ~ |N(0, normal_noise_deg^2)| about a random tangent axis; "estimated" = open3d PCA normals
-of each surface's observed points (k nearest neighbours), made consistent by tangent-plane
-propagation and turned outward by the divergence-theorem sign (sum of (p - c) . n > 0).
+angle ~ |N(0, normal_noise_deg^2)| about a random tangent axis; "estimated" = PCA normals of each
+surface's observed points (`datasets.normals`).
 `Observation.normal_error_deg` is the mean angle between the given and the true normals.
 
 `@constraints(name=Rule(...))` declares each parameter's allowed values (`core.params`) on the
@@ -22,9 +21,9 @@ import numpy as np
 from shapeuq.core.params import Rule, constraints
 from shapeuq.core.registry import scenario
 from shapeuq.core.types import NORMALS_SOURCES, SURFACES, Observation, surface_index
+from shapeuq.datasets.normals import angular_error_deg, estimate_normals, perturb_normals
 from shapeuq.datasets.shape import Shape
 
-NORMAL_NEIGHBOURS = 12
 
 
 _NOISE = {"sigma": Rule(minimum=0.0), "normals": Rule(choices=NORMALS_SOURCES), "normal_noise_deg": Rule(minimum=0.0)}
@@ -38,45 +37,6 @@ def allocate(n: int, weights: np.ndarray) -> np.ndarray:
     counts = np.floor(raw).astype(int)
     counts[np.argsort(-(raw - counts), kind="stable")[: n - counts.sum()]] += 1
     return counts
-
-
-def perturb_normals(normals: np.ndarray, noise_deg: float, rng: np.random.Generator) -> np.ndarray:
-    """Rotate each unit normal by |N(0, noise_deg^2)| degrees about a random tangent axis."""
-    if noise_deg <= 0:
-        return normals.copy()
-    r = rng.normal(size=normals.shape)
-    t = r - np.einsum("ij,ij->i", r, normals)[:, None] * normals
-    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300)
-    theta = np.radians(np.abs(rng.normal(scale=noise_deg, size=len(normals))))[:, None]
-    return np.cos(theta) * normals + np.sin(theta) * t
-
-
-def estimate_normals(points: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarray:
-    """Outward unit normals of one surface's point cloud (open3d PCA + consistent orientation).
-
-    The global sign makes sum_i (p_i - c) . n_i positive: for a closed (or convex, partial)
-    surface sampled uniformly this is 3 x the enclosed volume, so positive means outward.
-    """
-    import open3d as o3d
-
-    m = len(points)
-    if m < 5:
-        raise ValueError(f"normal estimation needs at least 5 points on a surface, got {m}; "
-                         "use more points or normals='oracle'")
-    k = min(k, m - 1)
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=k))
-    pcd.orient_normals_consistent_tangent_plane(k)
-    n = np.asarray(pcd.normals).copy()
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    if np.einsum("ij,ij->i", points - points.mean(axis=0), n).sum() < 0:
-        n = -n
-    return n
-
-
-def angular_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angle (degrees) between corresponding unit vectors (orientation counts: a flip is 180)."""
-    return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)))
 
 
 def make_observation(shape: Shape, rng: np.random.Generator, true_points: np.ndarray, labels: np.ndarray,

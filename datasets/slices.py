@@ -34,7 +34,7 @@ import numpy as np
 from shapeuq.core.params import Rule, constraints
 from shapeuq.core.registry import scenario
 from shapeuq.core.types import NORMALS_SOURCES, SURFACES, surface_index
-from shapeuq.datasets.scenarios import angular_error_deg, estimate_normals, perturb_normals
+from shapeuq.datasets.normals import angular_error_deg, estimate_normals, perturb_normals
 from shapeuq.datasets.shape import Shape
 from shapeuq.datasets.slice_observation import HOLD_OUT, SliceObservation
 

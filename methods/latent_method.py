@@ -79,7 +79,7 @@ class LatentPosteriorMethod(Method):
     @classmethod
     def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
         from shapeuq.methods.deepsdf.misfit_model import input_digests
-        from shapeuq.methods.deepsdf.prior_fit import prior_digests
+        from shapeuq.methods.deepsdf.prior_file import prior_digests
 
         return {**input_digests(params, atlas_path), **prior_digests(atlas_path)}  # starts draw from the data prior
 

@@ -220,7 +220,8 @@ class Atlas:
         Ledoit-Wolf for an atlas without that file. A file written for another checkpoint is refused."""
         import json
 
-        from shapeuq.methods.deepsdf.prior_fit import file_sha256, prior_path
+        from shapeuq.core.digest import file_sha256
+        from shapeuq.methods.deepsdf.prior_file import prior_path
 
         ckpt = getattr(self, "path", None)
         file = prior_path(ckpt) if ckpt is not None else None

@@ -102,7 +102,7 @@ class AtlasDraws:
         `prior_fit.prior_digests`), with the number of SBC directions: the draws come from that
         prior, so another atlas or another prior is another dataset."""
         from shapeuq.methods.deepsdf.atlas import resolve
-        from shapeuq.methods.deepsdf.prior_fit import prior_digests
+        from shapeuq.methods.deepsdf.prior_file import prior_digests
 
         path = Path(resolve(self.atlas_name))
         if not path.is_file():

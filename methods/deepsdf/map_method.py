@@ -80,7 +80,7 @@ class DeepSDFMAP(Method):
 
     @classmethod
     def input_digests(cls, params: dict[str, Any], atlas_path: str) -> dict[str, str]:
-        from shapeuq.methods.deepsdf.prior_fit import prior_digests
+        from shapeuq.methods.deepsdf.prior_file import prior_digests
 
         return prior_digests(atlas_path)  # the restarts draw from the data prior
 

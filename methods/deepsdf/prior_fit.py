@@ -21,30 +21,13 @@ from typing import Any
 
 import numpy as np
 
+from shapeuq.core.digest import file_sha256
 from shapeuq.methods.deepsdf.covariance import candidate, heldout_scores
+from shapeuq.methods.deepsdf.prior_file import prior_digests, prior_path  # noqa: F401  (reference_runs imports it here)
 
 FIT_STEPS = 400
 FIT_POINTS = 1024  # samples per heart per Adam step (resampled each step, as in training)
 FIT_LR = 0.01
-
-
-def prior_path(atlas_path: str | Path) -> Path:
-    """`<checkpoint stem>.prior.json` beside the checkpoint."""
-    p = Path(atlas_path)
-    return p.with_name(p.stem + ".prior.json")
-
-
-def file_sha256(path: str | Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def prior_digests(atlas_path: str | Path) -> dict[str, str]:
-    """{"prior_sha256": digest of the prior file beside the checkpoint, or "missing"}: the data prior
-    (and every draw from it) depends on that file, so it joins the key of each cell that reads it."""
-    file = prior_path(atlas_path)
-    return {"prior_sha256": file_sha256(file) if file.is_file() else "missing"}
 
 
 def fit_heldout_latents(atlas: Any, shape_ids: list[str], steps: int = FIT_STEPS, points: int = FIT_POINTS,

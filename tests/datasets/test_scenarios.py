@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from shapeuq.core.registry import SCENARIOS
+from shapeuq.datasets import normals
 from shapeuq.datasets import scenarios as sc
 
 
@@ -83,7 +84,7 @@ def test_oracle_normals_perturbation_angle(heart):
 def test_estimated_normals_of_dense_clean_cloud(heart):
     rng = np.random.default_rng(10)
     p, n = heart.sample_surface(2000, 1, rng)
-    err = sc.angular_error_deg(sc.estimate_normals(p), n)
+    err = normals.angular_error_deg(normals.estimate_normals(p), n)
     assert np.median(err) < 3.0 and err.mean() < 6.0 and (err > 90).mean() < 0.01
     obs = sc.surface_points(heart, rng, n=400, surfaces=[0], normals="estimated")
     assert obs.normals_source == "estimated" and 0 < obs.normal_error_deg < 20

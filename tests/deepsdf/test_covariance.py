@@ -70,7 +70,8 @@ def test_selection_prefers_the_structure_the_held_out_data_have():
 
 def test_atlas_data_prior_follows_its_prior_file(toy_atlas, toy_atlas_path):
     from shapeuq.methods.deepsdf.atlas import ledoit_wolf
-    from shapeuq.methods.deepsdf.prior_fit import prior_digests, prior_path, write_prior_file
+    from shapeuq.methods.deepsdf.prior_file import prior_digests, prior_path
+    from shapeuq.methods.deepsdf.prior_fit import write_prior_file
 
     file = prior_path(toy_atlas_path)
     file.unlink(missing_ok=True)
