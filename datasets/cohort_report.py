@@ -187,5 +187,9 @@ if __name__ == "__main__":
     render_gallery([get_shape(i, a.seed) for i in shape_ids("test", a.seed) + shape_ids("test-ood", a.seed)],
                    a.gallery)
     rel = os.path.relpath(a.gallery, os.path.dirname(os.path.abspath(a.out)))
+    from shapeuq.datasets.descriptors import block_of, splice
+
+    old = block_of(open(a.out).read()) if os.path.isfile(a.out) else None  # the real frames' block: its own command
+    text = cohort_doc(a.seed, gallery=rel)
     with open(a.out, "w") as fh:
-        fh.write(cohort_doc(a.seed, gallery=rel))
+        fh.write(text if old is None else splice(text, old))

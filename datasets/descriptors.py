@@ -15,6 +15,8 @@ Beside `stats.measure` (volumes, LV length and diameter, sphericity, wall thickn
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from shapeuq.datasets import stats
@@ -104,3 +106,74 @@ def coverage(seed: int = 0, splits: tuple[str, ...] = ("train", "val", "test")) 
     frames = {i: describe(real.load_frame(i).shape) for i in real.shape_ids()}
     hearts = {i: describe(cohort.get_shape(i, seed)) for split in splits for i in cohort.shape_ids(split, seed)}
     return markdown(beside_cohort(frames, hearts))
+
+
+# ---- the block of docs/cohort.md -------------------------------------------------------------------
+DOC = "docs/cohort.md"
+COMMAND = "python -m shapeuq.datasets.descriptors --markdown"
+BEGIN, END = "<!-- descriptors:begin -->", "<!-- descriptors:end -->"
+# the code whose output the block is: a change to any of these makes the block stale
+CODE = ("datasets/descriptors.py", "datasets/stats.py", "datasets/real.py", "datasets/bivme.py",
+        "datasets/alignment.py", "datasets/closing.py", "datasets/slices.py", "datasets/generator.py",
+        "datasets/cohort.py", "datasets/shape.py", "datasets/meshcheck.py")
+ROOT = Path(__file__).resolve().parents[1]  # the package root (the repository)
+
+
+def code_sha() -> str:
+    """The first 12 hex digits of the digest of `CODE` (`core.digest.code_digest`)."""
+    from shapeuq.core.digest import code_digest
+
+    return code_digest(ROOT, CODE)[:12]
+
+
+def doc_block(seed: int = 0) -> str:
+    """The descriptors section of docs/cohort.md, between `BEGIN` and `END`, stamped with `code_sha`."""
+    from shapeuq.datasets.cohort import COHORT_VERSION
+
+    return "\n".join([
+        BEGIN,
+        "## Real frames beside the cohort",
+        "",
+        f"Shape descriptors (`shapeuq/datasets/descriptors.py`) of the shipped real frames (biv-me, aligned to the "
+        f"atlas frame) beside the range of the cohort's `train`, `val` and `test` hearts (cohort `{COHORT_VERSION}`, "
+        f"seed {seed}); a real value outside the cohort's range is bold. Written by `{COMMAND}` "
+        f"(descriptors code sha256 {code_sha()}).",
+        "",
+        coverage(seed),
+        END])
+
+
+def splice(text: str, block: str) -> str:
+    """`text` with its descriptors block replaced by `block` (appended when it has none)."""
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        return head + block + rest.split(END, 1)[1]
+    return text.rstrip("\n") + "\n\n" + block + "\n"
+
+
+def block_of(text: str) -> str | None:
+    """The descriptors block of a page's text, markers included, or None."""
+    if BEGIN not in text or END not in text:
+        return None
+    return BEGIN + text.split(BEGIN, 1)[1].split(END, 1)[0] + END
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="The real frames' shape descriptors beside the cohort's ranges.")
+    ap.add_argument("--markdown", action="store_true", help=f"write the table into {DOC} between its markers")
+    ap.add_argument("--out", default=str(ROOT / DOC))
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    if not a.markdown:
+        print(coverage(a.seed))
+        return 0
+    out = Path(a.out)
+    out.write_text(splice(out.read_text() if out.is_file() else "", doc_block(a.seed)))
+    print(f"wrote the descriptors block of {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
