@@ -26,10 +26,12 @@ class Summary:
 
 
 def _fmt(x: float, digits: int) -> str:
+    """`digits` significant digits in plain notation (0.00998, 12345); exponents only below 1e-4 and
+    from 1e6 (with 3 digits), where plain numbers stop being readable."""
     if not np.isfinite(x):
         return "—"
     ax = abs(x)
-    if ax != 0 and (ax >= 10 ** (digits + 1) or ax < 10 ** -(digits - 1)):
+    if ax != 0 and (ax >= 10 ** (digits + 3) or ax < 10 ** -(digits + 1)):
         return f"{x:.{digits - 1}e}"
     if ax >= 100:
         return f"{x:.0f}"

@@ -137,7 +137,8 @@ def calibration_curves(rows: list[dict], out: Path, title: str, max_cols: int = 
     nrows = -(-len(panels) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(3.9 * cols, 3.7 * nrows), squeeze=False)
     reference = {row_label(r) for r in rows if r.get("reference")}
-    colours = plt.get_cmap("tab20").colors  # one colour per row label (tab10 repeats after ten)
+    # one colour per row label: tab10's strong colours first, then tab20's light ones (tab10 repeats after ten)
+    colours = plt.get_cmap("tab10").colors + plt.get_cmap("tab20").colors[1::2]
     labels = list(dict.fromkeys(m for g in panels.values() for m in g))
     several = len({c for c, _ in panels}) > 1
     for ax, ((cond, family), groups) in zip(axes.ravel(), panels.items()):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,16 +33,21 @@ class Section:
 
 
 _STYLE = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2rem auto;max-width:1200px;
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2rem auto;max-width:1440px;
      color:#1d2330;padding:0 1rem}
+p,.findings,.notes p,nav{max-width:1100px}
 h1{font-size:1.6rem}h2{font-size:1.25rem;margin-top:2.2rem;border-bottom:1px solid #dde;padding-bottom:.2rem}
 table{border-collapse:collapse;font-size:.86rem;margin:.6rem 0}
 th,td{border:1px solid #d7dbe5;padding:.25rem .5rem;text-align:right;white-space:nowrap}
-th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0}
+th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0;white-space:normal;vertical-align:bottom;
+   min-width:4.5em}
+td:nth-child(2){white-space:normal;min-width:12.5em}
+.ci{font-size:.72rem;color:#5b6275}
 th:hover{background:#dfe5f2}th.asc::after{content:" \\25B2"}th.desc::after{content:" \\25BC"}
 td:first-child,th:first-child,td:nth-child(2),th:nth-child(2){text-align:left}
-table.sortable>tbody>tr:not(.detail)>td:last-child{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
-.findings li{margin:.2rem 0}table.sortable:not(.all) .more{display:none}
+td.note{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
+.findings li{margin:.25rem 0}.findings strong{color:#23304d}
+details.more-prov summary{cursor:pointer;color:#4a5163}table.sortable:not(.all) .more{display:none}
 button.columns{font-size:.78rem;cursor:pointer}details.note summary{cursor:pointer}details.note div{margin:.1rem 0}
 a.csv{font-size:.75rem;font-weight:normal;margin-left:.4rem}details.prov summary{font-weight:600;cursor:pointer}
 tr.reference td{color:#5b6275;font-style:italic}
@@ -51,7 +57,7 @@ img{max-width:100%;height:auto;border:1px solid #e4e6ee;margin:.4rem 0}
 .figs img.wide{max-width:100%}
 caption{text-align:left;caption-side:top}
 .tools{font-size:.82rem;margin:.6rem 0 .2rem;display:flex;flex-wrap:wrap;gap:.5rem;align-items:center}
-.tools input.filter{padding:.2rem .4rem;min-width:16em}
+.tools input.filter{padding:.2rem .4rem;min-width:22em}
 button.expand{border:1px solid #c5cad8;background:#fff;border-radius:3px;cursor:pointer;font-size:.75rem;
               padding:0 .3rem;margin-right:.3rem}
 tr.detail td{background:#fafbfd;text-align:left;white-space:normal}
@@ -193,17 +199,18 @@ def _table(sec: Section, index: int) -> str:
     notes = bool(sec.headers) and sec.headers[-1].strip().lower() == "notes"
     more = hidden_columns(sec)
     mark = lambda j: ' class="more"' if j in more else ""  # noqa: E731
-    head = "".join(f"<th{mark(j)}>{html.escape(h)}</th>" for j, h in enumerate(sec.headers))
+    head = "".join(f"<th{mark(j)}>{header_html(h)}</th>" for j, h in enumerate(sec.headers))
     body = []
     for i, row in enumerate(sec.rows):
         cls = ' class="reference"' if any("(reference)" in str(c) for c in row[:2]) else ""
-        cells = [html.escape(str(c)) for c in row]
+        cells = [html.escape(str(c)) if j < 2 else cell_html(str(c)) for j, c in enumerate(row)]
         if notes and cells:
             cells[-1] = note_summary(str(row[-1]))
         if sec.details is not None and cells:
             cells[0] = (f'<button class="expand" type="button" aria-expanded="false" title="per-heart values">+</button>'
                         + cells[0])
-        tds = "".join(f"<td{mark(j)}>{c}</td>" for j, c in enumerate(cells))
+        note = len(cells) - 1 if notes else None  # the notes cell: small, wrapping, left-aligned
+        tds = "".join(f"<td{' class=note' if j == note else mark(j)}>{c}</td>" for j, c in enumerate(cells))
         body.append(f'<tr data-i="{i}"{cls}>{tds}</tr>')
     data_keys = html.escape(json.dumps(keys), quote=True)
     extra = ""
@@ -214,6 +221,41 @@ def _table(sec: Section, index: int) -> str:
     return (f'<table class="sortable" id="table-{index}" data-keys="{data_keys}"{extra}>'
             f"<caption>{_tools(sec, index)}</caption>"
             f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")
+
+
+_INTERVAL = re.compile(r"^(\S+) (\[[^\]]*\].*|\([^()]*\))$")  # "0.041 [0.013, 0.071]...", "4/4 (2 converged)"
+
+
+def cell_html(text: str) -> str:
+    """A value cell: its first word on one line, an interval or a parenthesis after it on a second,
+    smaller line, so that a column is as wide as its longest interval, not value and interval together."""
+    m = _INTERVAL.match(text)
+    if m is None:
+        return html.escape(text)
+    return f"{html.escape(m.group(1))}<br><span class='ci'>{html.escape(m.group(2))}</span>"
+
+
+def header_html(text: str) -> str:
+    """A header that may wrap at its spaces and after the underscores of a column name."""
+    return html.escape(text).replace("_", "_<wbr>")
+
+
+def provenance_html(lines: list[str], long: int = 200) -> str:
+    """The provenance lines; those longer than `long` characters (timings per phase, versions) behind
+    a click, named by what precedes their first colon."""
+    short = [ln for ln in lines if len(ln) <= long]
+    rest = [ln for ln in lines if len(ln) > long]
+    out = "".join(f"<div>{html.escape(ln)}</div>" for ln in short)
+    if rest:
+        names = "; ".join(ln.split(":")[0][:60] for ln in rest)
+        out += (f"<details class='more-prov'><summary>{html.escape(names)}</summary>"
+                + "".join(f"<div>{html.escape(ln)}</div>" for ln in rest) + "</details>")
+    return out
+
+
+def finding_html(text: str) -> str:
+    """One finding line, with its Markdown **bold** (the experiment and the verdict) kept bold."""
+    return re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", html.escape(text))
 
 
 def hidden_columns(sec: Section) -> set[int]:
@@ -279,13 +321,13 @@ def render_html(title: str, sections: list[Section], provenance: list[str], intr
              f"<style>{_STYLE}</style></head><body><h1>{html.escape(title)}</h1>"]
     if intro:
         parts.append(f"<p>{html.escape(intro)}</p>")
-    prov = "".join(f"<div>{html.escape(line)}</div>" for line in provenance)
+    prov = provenance_html(provenance)
     csvs = " · ".join(f"<a href='{html.escape(s.csv, quote=True)}'>{html.escape(s.csv)}</a>" for s in sections if s.csv)
     parts.append(f"<details class='prov' id='provenance' open><summary>Provenance</summary>{prov}"
                  + (f"<div>tables as CSV: {csvs}</div>" if csvs else "") + "</details>")
     if findings:
         parts.append("<h2>The paper's claims, checked</h2><ul class='findings'>"
-                     + "".join(f"<li>{html.escape(f)}</li>" for f in findings) + "</ul>")
+                     + "".join(f"<li>{finding_html(f)}</li>" for f in findings) + "</ul>")
     parts.append("<nav>" + " · ".join(
         f"<a href='#{html.escape(s.anchor or f'sec-{i}')}'>{html.escape(s.title)}</a>" for i, s in enumerate(sections)
     ) + "</nav>")

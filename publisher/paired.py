@@ -131,5 +131,8 @@ def units_note(table) -> str:
     """How many hearts the intervals resample and how many cells a row holds at most."""
     hearts = {h for r in table.rows for h in getattr(r, "per_heart", {})}
     most = max((r.n_ok for r in table.rows), default=0)
+    if len(hearts) == 1:
+        return (f"Units: 1 heart; a row holds up to {most} ok cell{'s' if most != 1 else ''} (its repetitions); the "
+                "intervals resample the repetitions (none from one cell).")
     return (f"Units: {len(hearts)} hearts; a row holds up to {most} ok cells (hearts x repetitions); the intervals "
             "resample hearts, then each heart's repetitions.")

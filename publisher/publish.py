@@ -469,6 +469,6 @@ def publish(results: str | os.PathLike, out: str | os.PathLike = "leaderboard", 
                  "click a header to sort. Reference rows know the ground truth.")
         page.write_text(render_html(page_title(prov["suite"]), _html_sections(tables, made),
                                     [line.lstrip("- ") for line in provenance_lines(prov)], intro=intro,
-                                    findings=[f.markdown().lstrip("- ").replace("**", "") for f in found]))
+                                    findings=[f.markdown().lstrip("- ") for f in found]))
         written.append(page)
     return written

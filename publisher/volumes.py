@@ -20,7 +20,8 @@ from shapeuq.publisher.bootstrap import _fmt
 from shapeuq.publisher.figures import conditions, pyplot, row_label, save_figure, slug
 
 LABELS = {"lv_cavity": "LV cavity", "rv_cavity": "RV cavity", "lv_myo": "LV myocardium"}
-SUMMARY = (("abs_err_ml", "abs_err_ml", "|error| [mL]"), ("cover90", "cover90", "coverage 90%"),
+# (metric suffix, key, header); no "|" in a header: it would split the Markdown table's column
+SUMMARY = (("abs_err_ml", "abs_err_ml", "abs. error [mL]"), ("cover90", "cover90", "coverage 90%"),
            ("crps_ml", "crps_ml", "CRPS [mL]"), ("width90_ml", "width90_ml", "width 90% [mL]"))
 NOTE = ("- Volumes: each posterior draw's own LV cavity, RV cavity and LV myocardial volume (16 draws, "
         "4 mm plane-cut grid; `vol_*_grid_err_ml` bounds the discretisation) against the truth's meshes; "

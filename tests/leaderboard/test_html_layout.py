@@ -83,3 +83,47 @@ def test_a_wide_table_shows_its_headline_columns_and_the_rest_on_a_click(tmp_pat
         "method-2", "method-1", "method-0"]
     page.click("#table-0-columns")
     assert shown() == headers[:HEADLINE] + ["notes"]
+
+
+def test_a_headline_of_real_intervals_fits_a_1280_px_window(tmp_path, browser_page):
+    """Eight headline columns of 'mean [lo, hi]' values under long column names fit the page: the
+    interval goes under its mean, headers wrap after underscores, notes wrap in their own cell."""
+    from shapeuq.publisher.html import HEADLINE
+
+    names = ["ece_truth ↓", "crps_truth_mm [mm] ↓", "ece_band ↓", "ece ↓", "sharpness90_truth_mm [mm] ↓"]
+    headers = ["rank", "method", "cells ok"] + names + [f"extra_column_{j}" for j in range(6)] + ["notes"]
+    rows = [[f"={i + 1}", f"laplace-evidence (noise model) {i}", "4/4 (2 converged)"]
+            + ["0.0412 [0.00998, 0.0713]", "0.912 [0.868, 0.937]", "0.0394 [0.0133, 0.0639]",
+               "0.0391 [0.0153, 0.0621]", "5.28 [5.05, 5.58]"] + ["1.0 [0.9, 1.1]"] * 6 + [LONG] for i in range(4)]
+    sec = Section(title="Samplers", headers=headers, rows=rows, anchor="samplers")
+    path = tmp_path / "real.html"
+    path.write_text(render_html(page_title("default"), [sec], ["suite: default"]))
+    page = browser_page
+    page.set_viewport_size({"width": 1280, "height": 900})
+    page.goto(path.as_uri())
+    assert HEADLINE == 8
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= 1280  # no sideways scrolling
+    width = page.eval_on_selector("#table-0", "t => t.getBoundingClientRect().width")
+    assert width <= page.eval_on_selector("body", "b => b.clientWidth")
+    cell = "#table-0 tbody tr[data-i='0'] td:nth-child(4)"
+    assert page.inner_text(f"{cell} .ci") == "[0.00998, 0.0713]"  # the interval on its own line
+    assert page.eval_on_selector(cell, "c => c.textContent") == "0.0412[0.00998, 0.0713]"
+    assert page.inner_text("#table-0 tbody tr[data-i='0'] td:nth-child(3) .ci") == "(2 converged)"
+    assert page.eval_on_selector("#table-0 thead th:nth-child(5)", "h => h.textContent") == "crps_truth_mm [mm] ↓"
+
+
+def test_cells_headers_provenance_and_findings_markup():
+    from shapeuq.publisher.html import cell_html, finding_html, header_html, provenance_html
+
+    assert cell_html("0.041 [0.013, 0.071]") == "0.041<br><span class='ci'>[0.013, 0.071]</span>"
+    assert cell_html("0.0155 [-0.00649, 0.0381]; p = 1.0 (n = 4)").endswith("[-0.00649, 0.0381]; p = 1.0 (n = 4)</span>")
+    assert cell_html("4/4 (2 converged)") == "4/4<br><span class='ci'>(2 converged)</span>"
+    for plain in ("laplace (noise model) 0.046; nuts 0.05", "0.39", "—", "a <b>"):
+        assert cell_html(plain) == plain.replace("<", "&lt;").replace(">", "&gt;")
+    assert header_html("crps_truth_mm [mm] <") == "crps_<wbr>truth_<wbr>mm [mm] &lt;"
+    long = "cell time by phase (summed over cells): " + "fit 1 s (1 %), " * 30
+    out = provenance_html(["date: today", long, "versions: " + "x " * 120])
+    assert out.startswith("<div>date: today</div><details class='more-prov'><summary>"
+                          "cell time by phase (summed over cells); versions</summary>")
+    assert finding_html("**noise** — claim: **not enough hearts (n=2)**. a < b") == (
+        "<strong>noise</strong> — claim: <strong>not enough hearts (n=2)</strong>. a &lt; b")
