@@ -40,7 +40,7 @@ from shapeuq.experiments import fit_misfit
 from shapeuq.experiments import predictive_fit as pf
 
 BASE = "laplace"
-TEMPERATURES = (0.5, 1.0, 1.7, 3.0, 10.0, 30.0, 100.0, 300.0)
+TEMPERATURES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 1.7, 3.0, 10.0, 30.0, 100.0, 300.0)
 LEVEL = 0.9
 ALPHA = 0.2
 TRUTH_POINTS = 500  # per surface, as `calibration_truth` scores them
@@ -263,6 +263,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"calibrate: {len(hearts)} val heart(s) with ok {BASE} cells; need at least 2 "
               "(see `shapeuq status --results DIR`)", file=sys.stderr)
         return 1
+    missing = sorted({c.shape for s in suites for c in s.cells} - set(hearts))
+    if missing:
+        print(f"calibrate: no data from {', '.join(missing)} (cells not ok, or no mean mesh to score); the "
+              "calibration uses the other hearts, which are then a selected subset, not the whole val split",
+              file=sys.stderr)
     temp_scenario = fit_misfit.SCENARIOS[0][0]
     temp_hearts = [h for h in hearts if all((t, h, temp_scenario) in cells for t in grid)]
     params = REGISTRY.get(BASE).make_params(base_cells[0]["params"])

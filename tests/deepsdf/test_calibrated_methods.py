@@ -65,6 +65,8 @@ def test_scaled_predictives_are_the_base_gaussian_with_scaled_std(setup):
             np.testing.assert_allclose(got.mean, want.mean, rtol=1e-12)
             np.testing.assert_allclose(got.std, scales[s] * want.std, rtol=1e-12)
         np.testing.assert_array_equal(rec.mesh(0, 16)[0], base.mesh(0, 16)[0])
+        _, again = run(name, params, obs, atlas)  # same seed, same numbers
+        np.testing.assert_array_equal(again.predictive(pts, 2).std, rec.predictive(pts, 2).std)
 
 
 def test_tempered_is_laplace_at_the_tempered_noise(setup):
