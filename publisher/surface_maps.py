@@ -170,7 +170,7 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
                                                                  zorder=1))
                         if len(near):
                             ax.scatter(*near.T, s=5, c="k", depthshade=False, zorder=2)
-                        ax.set_title(f"{head}\n{len(near)} of {len(pts)} observed points (near side)", fontsize=8)
+                        ax.set_title(f"{head}\n{len(near)} of {len(pts)} observed points ({side})", fontsize=8)
                     else:
                         cmap = plt.get_cmap("viridis" if kind == "std" else "magma")
                         own = kind == "std" and view.std_unit != "mm"
@@ -187,12 +187,12 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
                         vals = getattr(view, kind)
                         mean = float(np.concatenate(vals).mean()) if vals else float("nan")
                         what = "predictive std" if kind == "std" else "|error|"
-                        unit = f" {view.std_unit}; own scale 0-{norm.vmax:.2g}" if own else " mm"
-                        sub = f"{what} (mean {mean:.2f}{unit})" if iv == 0 else f"{what}, {side}"
+                        unit = f" {view.std_unit})\n(own scale 0-{norm.vmax:.2g}" if own else " mm"
+                        sub = f"{what}, {side} (mean {mean:.2f}{unit})" if iv == 0 else f"{what}, {side}"
                         missing = "" if view.vertices else ("\nno surface: " + "; ".join(view.surfaces))[:90]
                         ax.set_title((f"{head}\n{sub}" if iv == 0 else sub) + missing, fontsize=8)
                     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
-                    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)))
+                    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=1.25)  # the heart fills its panel
                     ax.view_init(elev=ELEVATION, azim=azim)
                     ax.set_axis_off()
     h = fig.get_figheight()
@@ -202,10 +202,10 @@ def surface_maps(grid: list[list[SurfaceMap]], out: Path, title: str, *, with_po
                      label=("std" if kind == "std" else "|true SDF| at mean mesh") + f" [mm], {heart.split(' ')[0]}")
     legend = (f"rows: each method seen from the {VIEWS[0][0]} and from the {VIEWS[1][0]} (long axis up); "
               "white dots: observed points on the near side; one colour scale per heart and kind")
-    width = max(int(fig.get_figwidth() * 13), 40)  # characters of 9 pt text across the figure
+    width = max(int(fig.get_figwidth() * 15), 40)  # characters of 9 pt text across the figure
     fig.suptitle("\n".join(textwrap.wrap(title, width) + textwrap.wrap(legend, width)), fontsize=9, y=0.998)
     lines = len(textwrap.wrap(title, width) + textwrap.wrap(legend, width))
-    fig.subplots_adjust(left=0.01, right=0.99, top=1 - (0.45 + 0.16 * lines) / h, bottom=0.8 / h, wspace=0.02, hspace=0.18)
+    fig.subplots_adjust(left=0.01, right=0.99, top=1 - (0.65 + 0.16 * lines) / h, bottom=0.8 / h, wspace=0.02, hspace=0.18)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
