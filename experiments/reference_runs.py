@@ -1,6 +1,6 @@
 """Reference posteriors for a suite's sampler cells: long runs, keyed on the posterior, cached.
 
-A reference run is a long, dense-metric NUTS run (8 chains x (200 + 1000), warm-started) of exactly the posterior a cell samples (same
+A reference run is a long, dense-metric NUTS run (8 chains x (150 + 500), warm-started) of exactly the posterior a cell samples (same
 atlas, data-prior file, observation, likelihood, prior, sigma and zeta^2; `metrics.reference.
 reference_key`), gated by the convergence thresholds of `metrics.convergence`. `reference_cells`
 picks one cell per distinct posterior among an experiment's latent-posterior cells on the first
@@ -30,7 +30,7 @@ from shapeuq.metrics.reference import ReferenceCache, compare_to_reference, obse
 # NUTS started at MAPs with the Laplace covariance of the best MAP as its dense mass matrix: on these
 # posteriors it reaches the convergence gate at 4 x 400 draws where the adapted dense metric does not
 REFERENCE_METHOD = "nuts-numpyro-warm"
-REFERENCE_PARAMS: dict[str, Any] = {"chains": 8, "warmup": 200, "samples": 1000, "max_tree_depth": 8,
+REFERENCE_PARAMS: dict[str, Any] = {"chains": 8, "warmup": 150, "samples": 500, "max_tree_depth": 8,
                                     "init": "map"}
 POSTERIOR_FIELDS = ("zeta2", "prior", "sigma", "likelihood")
 DEFAULT_CACHE = Path("results") / "references"
@@ -161,11 +161,14 @@ def accuracy_rows(rows: list[dict], store: Any, experiment: str) -> list[dict[st
         loaded = None if found is None else cache.load(*found)
         if loaded is None or not loaded[1].get("converged"):
             continue
-        (key, _), (ref, _) = found, loaded
+        (key, _), (ref, info) = found, loaded
         ref = np.asarray(ref, dtype=np.float64)
         flat = ref.reshape(-1, ref.shape[-1])
         draws = np.asarray(store.load_array(r["artifacts"]["latent_samples"]), dtype=np.float64)
+        run = info.get("params", {})
         entry = {"label": r["method_label"], "shape": r["shape"], "reference": key,
+                 "reference_run": (f"{run.get('chains')} x ({run.get('warmup')} + {run.get('samples')})",
+                                   float(info["rhat_max"]), float(min(info["ess_bulk_min"], info["ess_tail_min"]))),
                  **compare_to_reference(flat, draws.reshape(-1, draws.shape[-1]))}
         ref_z = cache.load_zeta2(key) if "zeta2_samples" in r["artifacts"] else None
         if ref_z is not None:
@@ -202,10 +205,13 @@ def accuracy_markdown(entries: list[dict[str, Any]], experiment: str) -> list[st
                      f"[{min(e['std_ratio_min'] for e in es):.2f}, {max(e['std_ratio_max'] for e in es):.2f}] | "
                      f"{(f'{min(z):.2f}-{max(z):.2f}' if z else '—')} | {np.median([e['energy_p'] for e in es]):.3f} | "
                      f"{rejected}/{len(es)} |")
+    runs = {e["reference"]: e["reference_run"] for e in entries if "reference_run" in e}
+    settings = ", ".join(sorted({s for s, _, _ in runs.values()}))
     return lines + ["", (
-        "- Accuracy: each row's latent draws against a long reference run of the same posterior (NUTS "
-        "started at MAPs with the Laplace covariance as dense metric, 8 chains x (200 + 1000), R-hat <= 1.01, "
-        "ESS >= 400; `python -m shapeuq.experiments.reference_runs SUITE`): the standardised error of the "
+        f"- Accuracy: each row's latent draws against a long reference run of the same posterior ({len(runs)} "
+        f"posterior{'' if len(runs) == 1 else 's'}; NUTS started at MAPs with the Laplace covariance as dense metric, chains x (warm-up + "
+        f"draws) {settings}; R-hat max {max(r for _, r, _ in runs.values()):.3f}, smallest bulk or tail ESS "
+        f"{min(e for _, _, e in runs.values()):.0f}; `python -m shapeuq.experiments.reference_runs SUITE`): the standardised error of the "
         "posterior mean and the ratio of posterior std's along the reference's 8 leading principal "
         "directions, and the energy distance of the reference-whitened draws with a permutation p-value "
         "(500 permutations, 400 draws a side). The reference rows split the reference's chains in two: "

@@ -103,7 +103,9 @@ def test_accuracy_table_accepts_the_right_row_and_rejects_a_narrow_one(suite_cel
     rng = np.random.default_rng(0)
     scale = np.linspace(0.5, 2.0, 16)
     ReferenceCache(tmp_path / "references").save(key, definition, rng.normal(size=(8, 500, 16)) * scale,
-                                                 {"converged": True})
+                                                 {"converged": True, "rhat_max": 1.002, "ess_bulk_min": 3000.0,
+                                                  "ess_tail_min": 2500.0,
+                                                  "params": {"chains": 8, "warmup": 150, "samples": 500}})
     arrays = {"good": rng.normal(size=(4, 300, 16)) * scale, "narrow": 0.6 * rng.normal(size=(4, 300, 16)) * scale}
     rows = [{"experiment": "samplers", "status": Status.OK, "suite": cell.suite, "key": cell.key, "reference": False,
              "definition": cell.definition(), "scenario_label": cell.scenario_label, "method_label": name,
@@ -115,3 +117,4 @@ def test_accuracy_table_accepts_the_right_row_and_rejects_a_narrow_one(suite_cel
     assert entries["reference: second half of its chains, spread x 0.8"]["energy_p"] < 0.01
     table = "\n".join(accuracy_markdown(list(entries.values()), "samplers"))
     assert "| narrow | 1 |" in table and table.count("| 1/1 |") == 3  # narrow, x 0.8, x 1.25
+    assert "(1 posterior;" in table and "8 x (150 + 500)" in table and "ESS 2500" in table
