@@ -41,11 +41,11 @@ table{border-collapse:collapse;font-size:.86rem;margin:.6rem 0}
 th,td{border:1px solid #d7dbe5;padding:.25rem .5rem;text-align:right;white-space:nowrap}
 th{background:#eef1f7;cursor:pointer;user-select:none;position:sticky;top:0;white-space:normal;vertical-align:bottom;
    min-width:4.5em}
-td:nth-child(2){white-space:normal;min-width:12.5em}
+td:nth-child(2){white-space:normal;min-width:12em}
 .ci{font-size:.72rem;color:#5b6275}
 th:hover{background:#dfe5f2}th.asc::after{content:" \\25B2"}th.desc::after{content:" \\25BC"}
 td:first-child,th:first-child,td:nth-child(2),th:nth-child(2){text-align:left}
-td.note{white-space:normal;text-align:left;min-width:16em;max-width:30em;font-size:.75rem;color:#5b6275}
+td.note{white-space:normal;text-align:left;min-width:14em;max-width:30em;font-size:.75rem;color:#5b6275}
 .findings li{margin:.25rem 0}.findings strong{color:#23304d}
 details.more-prov summary{cursor:pointer;color:#4a5163}table.sortable:not(.all) .more{display:none}
 button.columns{font-size:.78rem;cursor:pointer}details.note summary{cursor:pointer}details.note div{margin:.1rem 0}
@@ -230,8 +230,8 @@ def cell_html(text: str) -> str:
     """A value cell: its first word on one line, an interval or a parenthesis after it on a second,
     smaller line, so that a column is as wide as its longest interval, not value and interval together."""
     m = _INTERVAL.match(text)
-    if m is None:
-        return html.escape(text)
+    if m is None:  # a label such as surface_points[normals=estimated] may wrap before its bracket
+        return html.escape(text).replace("[", "<wbr>[") if " " not in text else html.escape(text)
     return f"{html.escape(m.group(1))}<br><span class='ci'>{html.escape(m.group(2))}</span>"
 
 

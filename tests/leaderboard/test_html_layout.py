@@ -118,6 +118,7 @@ def test_cells_headers_provenance_and_findings_markup():
     assert cell_html("0.041 [0.013, 0.071]") == "0.041<br><span class='ci'>[0.013, 0.071]</span>"
     assert cell_html("0.0155 [-0.00649, 0.0381]; p = 1.0 (n = 4)").endswith("[-0.00649, 0.0381]; p = 1.0 (n = 4)</span>")
     assert cell_html("4/4 (2 converged)") == "4/4<br><span class='ci'>(2 converged)</span>"
+    assert cell_html("surface_points[normals=estimated]") == "surface_points<wbr>[normals=estimated]"
     for plain in ("laplace (noise model) 0.046; nuts 0.05", "0.39", "—", "a <b>"):
         assert cell_html(plain) == plain.replace("<", "&lt;").replace(">", "&gt;")
     assert header_html("crps_truth_mm [mm] <") == "crps_<wbr>truth_<wbr>mm [mm] &lt;"
