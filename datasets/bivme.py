@@ -67,6 +67,11 @@ def _integer(path, line: int, text: str, what: str) -> int:
     return int(value)
 
 
+def _columns(path) -> list[tuple[int, list[str]]]:
+    """(1-based line number, whitespace-separated columns) of each non-empty line of a text file."""
+    return [(i, text.split()) for i, text in enumerate(_lines(path), start=1) if text.strip()]
+
+
 @dataclass
 class ContourFile:
     """The rows of one contour file: points (N, 3) mm, their type, slice, weight and time frame."""
@@ -240,10 +245,7 @@ def read_model(folder: str | os.PathLike) -> BivModel:
         raise _fail(mat, None, f"S has {n_controls} columns, the model has {N_CONTROL_POINTS} control points")
     face_path = folder / "ETIndicesSorted.txt"
     faces = []
-    for i, text in enumerate(_lines(face_path), start=1):
-        if not text.strip():
-            continue
-        cols = text.split()
+    for i, cols in _columns(face_path):
         if len(cols) != 3:
             raise _fail(face_path, i, f"has {len(cols)} vertex indices, a triangle needs 3")
         idx = [_integer(face_path, i, c, "vertex index") for c in cols]
@@ -252,10 +254,7 @@ def read_model(folder: str | os.PathLike) -> BivModel:
         faces.append(idx)
     mat_path = folder / "ETIndicesMaterials.txt"
     materials = []
-    for i, text in enumerate(_lines(mat_path), start=1):
-        if not text.strip():
-            continue
-        cols = text.split()
+    for i, cols in _columns(mat_path):
         if len(cols) != 2 or _integer(mat_path, i, cols[0], "face index") != len(materials):
             raise _fail(mat_path, i, f"must be `<face index {len(materials)}> <material>`")
         materials.append(cols[1])
