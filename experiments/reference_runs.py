@@ -52,7 +52,7 @@ def posterior_of(cell: Any) -> dict[str, Any] | None:
 
 def cell_reference_key(cell: Any, observation: Any) -> tuple[str, dict[str, Any]] | None:
     """(key, definition) of the posterior a cell samples, or None if it samples none."""
-    from shapeuq.methods.deepsdf.prior_fit import prior_digests
+    from shapeuq.methods.deepsdf.prior_file import prior_digests
     from shapeuq.runners.suite import atlas_path
 
     post = posterior_of(cell)

@@ -23,7 +23,7 @@ import numpy as np
 
 from shapeuq.core.digest import file_sha256
 from shapeuq.methods.deepsdf.covariance import candidate, heldout_scores
-from shapeuq.methods.deepsdf.prior_file import prior_digests, prior_path  # noqa: F401  (reference_runs imports it here)
+from shapeuq.methods.deepsdf.prior_file import prior_path
 
 FIT_STEPS = 400
 FIT_POINTS = 1024  # samples per heart per Adam step (resampled each step, as in training)
