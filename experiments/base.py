@@ -24,7 +24,8 @@ from shapeuq.core.status import Status
 class Presentation:
     """How the leaderboard shows an experiment; every part optional.
 
-    title, columns (the headline table's), rank_by, notes, summary: the table.
+    title, columns (the headline table's), rank_by (default: the first column; None ranks nothing),
+        notes, summary: the table.
     figures: fn(ok_rows, out_dir, experiment, load_array) -> Path | list[Path] | None, each drawn
         beside the reliability diagrams that every experiment gets.
     findings: fn(rows) -> publisher.findings.Finding, a claim checked on the published rows.
@@ -39,7 +40,7 @@ class Presentation:
 
     title: str = ""
     columns: tuple[str, ...] = ()
-    rank_by: str = ""
+    rank_by: str | None = ""
     notes: tuple[str, ...] = ()
     summary: str = ""
     figures: tuple[Callable, ...] = ()

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from shapeuq.experiments.base import Experiment, Presentation, register
+from shapeuq.experiments.reference_runs import reference_extras
 from shapeuq.publisher.figures import pyplot, save_figure
 from shapeuq.publisher.paired import summary
 
@@ -106,12 +107,15 @@ COST = register(Experiment(
         "Cost (the paper's Table I)",
         ("ess_bulk_mean", "ess_bulk_at_cap", "runtime_s", "grad_evals", "ess_per_s", "ess_per_grad", "warmup_s", "sampling_s",
          "peak_rss_mb"),
-        "ess_per_s",
+        None,
         ("One chain, 50 warm-up steps, 50/100/500 samples; one CPU thread per cell (the paper used a GPU). "
          "ESS: ArviZ bulk ESS (rank-normalised), mean over the latent dimensions; ArviZ caps it at N log10 N "
          "(N draws), and ess_bulk_at_cap is the fraction of dimensions at that cap, where ESS says only "
-         "'at least'. One chain cannot be checked for convergence (no R-hat): such cells are not ranked.",),
+         "'at least'. One chain cannot be checked for convergence (no R-hat).",
+         "Not ranked: an MCMC ESS counts effective draws of the posterior itself, Laplace's counts independent "
+         "draws of its Gaussian-mixture approximation, so ESS per second does not compare them; what does is "
+         "the accuracy each row reaches against a reference run of the same posterior in its wall time (the "
+         "accuracy table below, where a reference is cached).",),
         "Effective sample size, wall time and gradient evaluations per sampler and engine.",
-        figures=(ess_and_cost,),
-        compare_to="nuts-numpyro"),
+        figures=(ess_and_cost,), extras=(reference_extras("cost"),)),
 ))

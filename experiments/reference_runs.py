@@ -166,7 +166,7 @@ def accuracy_rows(rows: list[dict], store: Any, experiment: str) -> list[dict[st
         flat = ref.reshape(-1, ref.shape[-1])
         draws = np.asarray(store.load_array(r["artifacts"]["latent_samples"]), dtype=np.float64)
         run = info.get("params", {})
-        entry = {"label": r["method_label"], "shape": r["shape"], "reference": key,
+        entry = {"label": r["method_label"], "shape": r["shape"], "reference": key, "runtime_s": r.get("runtime_s"),
                  "reference_run": (f"{run.get('chains')} x ({run.get('warmup')} + {run.get('samples')})",
                                    float(info["rhat_max"]), float(min(info["ess_bulk_min"], info["ess_tail_min"]))),
                  **compare_to_reference(flat, draws.reshape(-1, draws.shape[-1]))}
@@ -197,14 +197,15 @@ def accuracy_markdown(entries: list[dict[str, Any]], experiment: str) -> list[st
         by_label.setdefault(e["label"], []).append(e)
     lines = [f"### {experiment}: accuracy against reference posteriors", "",
              "| row | hearts | max \\|mean error\\| [ref sd] | std ratio [min, max] | zeta² ratio | energy p (median) | "
-             f"rejected (p < {REJECT_P:g}) |", "|---|---|---|---|---|---|---|"]
+             f"rejected (p < {REJECT_P:g}) | fit time [s] (median) |", "|---|---|---|---|---|---|---|---|"]
     for label, es in sorted(by_label.items(), key=lambda kv: (kv[1][0].get("check", False), kv[0])):
         z = [e["zeta2_ratio"] for e in es if "zeta2_ratio" in e]
         rejected = sum(e["energy_p"] < REJECT_P for e in es)
+        times = [e["runtime_s"] for e in es if e.get("runtime_s") is not None]
         lines.append(f"| {label} | {len(es)} | {max(e['mean_error_max'] for e in es):.2f} | "
                      f"[{min(e['std_ratio_min'] for e in es):.2f}, {max(e['std_ratio_max'] for e in es):.2f}] | "
                      f"{(f'{min(z):.2f}-{max(z):.2f}' if z else '—')} | {np.median([e['energy_p'] for e in es]):.3f} | "
-                     f"{rejected}/{len(es)} |")
+                     f"{rejected}/{len(es)} | {(f'{np.median(times):.1f}' if times else '—')} |")
     runs = {e["reference"]: e["reference_run"] for e in entries if "reference_run" in e}
     settings = ", ".join(sorted({s for s, _, _ in runs.values()}))
     return lines + ["", (

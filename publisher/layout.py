@@ -31,7 +31,7 @@ CALIBRATION_NOTE = ("AC/ECE: the paper's eq. (12)-(13) over 20 levels q = 0.05..
 class Layout:
     title: str
     columns: tuple[str, ...]
-    rank_by: str
+    rank_by: str  # "" ranks nothing
     notes: tuple[str, ...] = field(default_factory=tuple)
     summary: str = ""
 
@@ -47,7 +47,7 @@ def layout_for(experiment: str, columns: list[str]) -> Layout:
     """The layout the experiment declares (its `Presentation`), or a generic one over the columns it has."""
     show = presentation(experiment)
     if show is not None and show.title:
-        return Layout(show.title, show.columns, show.rank_by or (show.columns[0] if show.columns else "runtime_s"),
-                      show.notes, show.summary)
+        rank_by = "" if show.rank_by is None else show.rank_by or (show.columns[0] if show.columns else "runtime_s")
+        return Layout(show.title, show.columns, rank_by, show.notes, show.summary)
     shown = tuple(c for c in columns if not c.startswith("ac_q"))
     return Layout(experiment, shown, shown[0] if shown else "runtime_s", (CALIBRATION_NOTE, GEOMETRY_NOTE))
