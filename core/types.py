@@ -317,8 +317,9 @@ class Context:
     """What a method may use besides the observation.
 
     `truth` (the ground-truth Shape) is handed only to methods whose `needs` contains "truth"
-    (the reference rows); `atlas` and `misfit` (the registered resources of those names: the DeepSDF
-    atlas, the misfit models fitted beside it) only to cells whose method needs them.
+    (the reference rows); `atlas`, `misfit` and `calibration` (the registered resources of those
+    names: the DeepSDF atlas, the misfit models and the predictive calibrations fitted beside it) only
+    to cells whose method needs them.
     """
 
     seed: int = 0
@@ -326,6 +327,7 @@ class Context:
     atlas: Any = None
     truth: Any = None
     misfit: Any = None
+    calibration: Any = None
 
     def rng(self, *salt: int) -> np.random.Generator:
         """A numpy Generator derived from the cell seed (and optional salt words)."""

@@ -13,7 +13,8 @@ inflation of the std, and a tempered likelihood (`shapeuq calibrate` fits all th
 - `tempered-laplace`: Laplace under the likelihood raised to 1/T (the noise variance zeta2 times T),
   T chosen by validation CRPS on a grid; its predictive is the ordinary latent one.
 
-Each reads its calibration from `<atlas>.calibration.json` (`deepsdf.predictive_calibration`),
+Each reads its calibration from `<atlas>.calibration.json` (`deepsdf.predictive_calibration`; the
+"calibration" resource the harness loads once per worker, whose absence marks the cells unavailable),
 keyed by every Laplace setting, so a row whose settings differ from the calibrated ones is
 unavailable and says which command fits it; the file's sha256 joins the cells' keys.
 """
@@ -91,14 +92,21 @@ class ScaledReconstruction(Reconstruction):
 
 
 class _CalibratedLaplace(Laplace):
-    """Laplace whose check also finds its calibration (MethodUnavailable before any work)."""
+    """Laplace that also needs its calibration (resource "calibration", in `Context.calibration`, or
+    the file beside `context.atlas` for a caller that builds its own Context); its check finds the
+    entry (MethodUnavailable before any work)."""
 
     part = ""
 
-    def calibration(self, observation: Observation, context: Context) -> dict[str, Any]:
-        from shapeuq.methods.deepsdf.predictive_calibration import load_entry
+    @classmethod
+    def needs_for(cls, params: dict[str, Any]) -> frozenset[str]:
+        return super().needs_for(params) | {"calibration"}
 
-        return load_entry(context.atlas, calibration_key(self.params), self.part)
+    def calibration(self, observation: Observation, context: Context) -> dict[str, Any]:
+        from shapeuq.methods.deepsdf.predictive_calibration import calibrations_beside
+
+        found = context.calibration if context.calibration is not None else calibrations_beside(context.atlas)
+        return found.entry(calibration_key(self.params), self.part)
 
     def check(self, observation: Observation, context: Context) -> None:
         super().check(observation, context)

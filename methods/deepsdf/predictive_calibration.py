@@ -5,7 +5,7 @@ that shapes its latent predictive), what `shapeuq calibrate` fitted on the cohor
 the split-conformal scales (per observation scenario: the calibration holds only for the scenario
 it was calibrated on), the constant inflation of the predictive std and the temperature of the
 likelihood, each with its provenance and the leave-one-heart-out comparison. The methods of
-`methods/calibrated.py` read it; its sha256 joins their cells' keys (`input_digests`).
+`methods/calibrated.py` read it (the "calibration" resource, `Calibrations`); its sha256 joins their cells' keys (`input_digests`).
 """
 
 from __future__ import annotations
@@ -43,33 +43,47 @@ def input_digests(atlas_path: str) -> dict[str, str]:
     return {"calibration_sha256": file_sha256(file) if file.is_file() else "missing"}
 
 
-_FILES: dict[str, dict[str, Any]] = {}
+def _fix(atlas: str) -> str:
+    return (f"fit it with `{COMMAND} --atlas {atlas}` (runs the base method on the cohort's val hearts), "
+            "or use the base method")
 
 
-def _entries(file: Path) -> dict[str, Any]:
-    """The entries of a calibration file, parsed once per version of the file."""
-    digest = file_sha256(file)
-    if digest not in _FILES:
-        _FILES[digest] = json.loads(file.read_text())["models"]
-    return _FILES[digest]
+def missing_calibration(atlas: str, atlas_path: str | Path) -> str | None:
+    """Why atlas `atlas` (a shipped name or a checkpoint path) has no calibration file, naming the
+    command that writes it; None when the file is there."""
+    file = calibration_path(atlas_path)
+    return None if file.is_file() else (f"no predictive calibration for atlas {atlas!r} ({file} is missing); "
+                                        f"{_fix(atlas)}")
 
 
-def load_entry(atlas: Any, key: str, part: str) -> dict[str, Any]:
-    """The `part` ("conformal", "inflation", "temperature") of the calibration for `key` beside the
-    atlas's checkpoint; MethodUnavailable naming the command that fits it when there is none (or it
-    was fitted for another version of the atlas)."""
+class Calibrations:
+    """The entries of one `<atlas>.calibration.json`, parsed once: what the "calibration" resource gives
+    a cell (`methods/deepsdf/resources.py`; a worker keeps it across cells). `atlas` is the suite's spec
+    (a shipped name or a checkpoint path); MethodUnavailable, naming the fix, when the file is missing."""
+
+    def __init__(self, atlas: str, atlas_path: str | Path):
+        self.atlas, self.atlas_path = str(atlas), Path(atlas_path)
+        reason = missing_calibration(self.atlas, self.atlas_path)
+        if reason is not None:
+            raise MethodUnavailable(reason)
+        self.file = calibration_path(self.atlas_path)
+        self.entries: dict[str, Any] = json.loads(self.file.read_text())["models"]
+
+    def entry(self, key: str, part: str) -> dict[str, Any]:
+        """The `part` ("conformal", "inflation", "temperature") of the calibration for `key`;
+        MethodUnavailable naming the command that fits it when there is none (or it was fitted for
+        another version of the atlas)."""
+        entry = self.entries.get(key)
+        if entry is None or part not in entry:
+            raise MethodUnavailable(f"{self.file} has no {part} calibration for {key}; {_fix(self.atlas)}")
+        if self.atlas_path.is_file() and entry.get("atlas_sha256") != file_sha256(self.atlas_path):
+            raise MethodUnavailable(f"the calibration for {key} in {self.file} was fitted for another version "
+                                    f"of atlas {self.atlas!r}; {_fix(self.atlas)}")
+        return entry[part]
+
+
+def calibrations_beside(atlas: Any) -> Calibrations:
+    """The calibrations beside a loaded atlas's checkpoint (for a caller that builds its own Context)."""
     from shapeuq.methods.deepsdf.atlas import resolve
 
-    path = Path(getattr(atlas, "path", None) or resolve(atlas.name))
-    file = calibration_path(path)
-    fix = (f"fit it with `{COMMAND} --atlas {atlas.name}` (runs the base method on the cohort's val hearts), "
-           "or use the base method")
-    if not file.is_file():
-        raise MethodUnavailable(f"no predictive calibration for atlas {atlas.name!r} ({file} is missing); {fix}")
-    entry = _entries(file).get(key)
-    if entry is None or part not in entry:
-        raise MethodUnavailable(f"{file} has no {part} calibration for {key}; {fix}")
-    if path.is_file() and entry.get("atlas_sha256") != file_sha256(path):
-        raise MethodUnavailable(f"the calibration for {key} in {file} was fitted for another version of atlas "
-                                f"{atlas.name!r}; {fix}")
-    return entry[part]
+    return Calibrations(atlas.name, Path(getattr(atlas, "path", None) or resolve(atlas.name)))

@@ -1,5 +1,7 @@
 """The resources of the DeepSDF methods: "atlas" (the atlas in `Context.atlas`) and "misfit" (the
-misfit models fitted beside its checkpoint, in `Context.misfit`, for predictive="misfit").
+misfit models fitted beside its checkpoint, in `Context.misfit`, for predictive="misfit") and
+"calibration" (the predictive calibrations beside it, in `Context.calibration`, for the calibrated
+methods of `methods/calibrated.py`).
 
 The suite's `atlas` (a shipped name or a checkpoint path) is the spec of both. The harness finds these
 classes in `core.registry.RESOURCES` (it never imports the atlas code): the suite asks for the
@@ -79,3 +81,35 @@ class MisfitResource:
         from shapeuq.methods.deepsdf.misfit_model import MisfitModels
 
         return MisfitModels(spec, AtlasResource.path(spec))
+
+
+@resource("calibration")
+class CalibrationResource:
+    """The predictive calibrations of an atlas: `<atlas>.calibration.json` beside its checkpoint
+    (`shapeuq calibrate`)."""
+
+    @classmethod
+    def path(cls, spec: str) -> Path:
+        from shapeuq.methods.deepsdf.predictive_calibration import calibration_path
+
+        return calibration_path(AtlasResource.path(spec))
+
+    @classmethod
+    def digest(cls, spec: str) -> str:
+        """sha256 of the calibration file, "missing" when it is not there."""
+        path = cls.path(spec)
+        return file_sha256(path) if path.is_file() else "missing"
+
+    @classmethod
+    def missing(cls, spec: str) -> str | None:
+        """Why the calibration file is not there, naming `shapeuq calibrate`; None when it is."""
+        from shapeuq.methods.deepsdf.predictive_calibration import missing_calibration
+
+        return missing_calibration(spec, AtlasResource.path(spec))
+
+    @classmethod
+    def load(cls, spec: str) -> Any:
+        """The parsed calibrations (`Calibrations`); MethodUnavailable, naming the fix, when the file is missing."""
+        from shapeuq.methods.deepsdf.predictive_calibration import Calibrations
+
+        return Calibrations(spec, AtlasResource.path(spec))

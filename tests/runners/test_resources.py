@@ -55,7 +55,7 @@ def test_a_method_needing_an_unregistered_resource_is_refused_when_the_suite_loa
                                                                                    monkeypatch):
     monkeypatch.setattr(METHODS.get("toy-mean"), "needs", frozenset({"latent-library"}))
     with pytest.raises(SuiteError, match=r"methods\[0\].method: method 'toy-mean' needs latent-library, which no "
-                                         r"module registers as a resource; registered: atlas, misfit"):
+                                         r"module registers as a resource; registered: atlas, calibration, misfit"):
         load_suite(str(toy_suite(tmp_path, ['method = "toy-mean"'])))
 
 
@@ -111,3 +111,44 @@ def test_the_worker_hands_the_misfit_models_in_the_context_loaded_once(discovere
     (latent,) = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells
                  if c.method_label == "latent"][:1]
     assert cell_mod.build(latent, shape=None)[1].misfit is None
+
+
+def _calibrated_suite(tmp_path, atlas):
+    return toy_suite(tmp_path, ['method = "laplace"\nlabel = "latent"',
+                                'method = "inflated-laplace"\nlabel = "inflated"'], extra=f'atlas = "{atlas}"')
+
+
+def test_a_missing_calibration_makes_the_calibrated_cells_unavailable_when_the_suite_loads(discovered, tmp_path):
+    """The calibrated methods declare the calibration (`needs_for`); the base method does not."""
+    by_label = {c.method_label: c for c in load_suite(str(_calibrated_suite(tmp_path, "tiny"))).cells}
+    assert not RESOURCES.get("calibration").path("tiny").exists()
+    assert by_label["latent"].unavailable is None
+    assert "MethodUnavailable" in by_label["inflated"].unavailable
+    assert "shapeuq calibrate --atlas tiny" in by_label["inflated"].unavailable
+    assert by_label["inflated"].inputs["calibration_sha256"] == "missing"
+
+
+def test_the_worker_hands_the_calibration_in_the_context_loaded_once(discovered, tmp_path, monkeypatch):
+    import json
+
+    from shapeuq.core.digest import file_sha256
+    from shapeuq.methods.calibrated import calibration_key
+    from shapeuq.methods.deepsdf.atlas import resolve
+    from shapeuq.methods.deepsdf.predictive_calibration import Calibrations
+
+    ckpt = tmp_path / "mine.safetensors"
+    for ext in (".safetensors", ".json"):
+        ckpt.with_suffix(ext).write_bytes(resolve("tiny").with_suffix(ext).read_bytes())
+    (cell, *_) = [c for c in load_suite(str(_calibrated_suite(tmp_path, ckpt))).cells if c.method_label == "inflated"]
+    key = calibration_key(METHODS.get("inflated-laplace").make_params(cell.params))
+    entry = {"atlas_sha256": file_sha256(ckpt), "inflation": {"scale": 1.25}}
+    RESOURCES.get("calibration").path(str(ckpt)).write_text(json.dumps({"models": {key: entry}}))
+    cells = [c for c in load_suite(str(_calibrated_suite(tmp_path, ckpt))).cells if c.method_label == "inflated"]
+    assert len(cells) >= 2 and all(c.unavailable is None for c in cells)
+    assert cells[0].inputs["calibration_sha256"] == RESOURCES.get("calibration").digest(str(ckpt)) != "missing"
+    monkeypatch.setattr(cell_mod, "_RESOURCES", {})
+    contexts = [cell_mod.build(c, shape=None)[1] for c in cells[:2]]
+    assert isinstance(contexts[0].calibration, Calibrations) and contexts[1].calibration is contexts[0].calibration
+    assert contexts[0].calibration.entry(key, "inflation") == {"scale": 1.25}
+    (latent, *_) = [c for c in load_suite(str(_calibrated_suite(tmp_path, ckpt))).cells if c.method_label == "latent"]
+    assert cell_mod.build(latent, shape=None)[1].calibration is None
