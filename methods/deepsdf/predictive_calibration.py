@@ -38,9 +38,11 @@ def scenario_key(scenario: str, params: dict[str, Any]) -> str:
 
 
 def input_digests(atlas_path: str) -> dict[str, str]:
-    """{"calibration_sha256": digest of `<atlas>.calibration.json` (or "missing")}."""
-    file = calibration_path(atlas_path)
-    return {"calibration_sha256": file_sha256(file) if file.is_file() else "missing"}
+    """{"calibration_sha256": digest of `<atlas>.calibration.json` (or "missing")}: the "calibration"
+    resource's digest, the checkpoint's path its spec."""
+    from shapeuq.methods.deepsdf.resources import CalibrationResource
+
+    return {"calibration_sha256": CalibrationResource.digest(str(atlas_path))}
 
 
 def _fix(atlas: str) -> str:

@@ -11,6 +11,7 @@ are then unavailable, with the command that makes it), and a worker loads each o
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 from typing import Any
 
@@ -52,64 +53,51 @@ class AtlasResource:
         return load_atlas(spec)
 
 
-@resource("misfit")
-class MisfitResource:
-    """The misfit models of an atlas: `<atlas>.misfit.json` beside its checkpoint (`shapeuq fit-misfit`)."""
+class _FileBesideAtlas:
+    """A file fitted beside an atlas's checkpoint; `module` (imported only when used) holds the
+    functions named here: `path_of(atlas_path)`, `missing_of(spec, atlas_path)` (why it is not there,
+    naming the command that writes it; None when it is) and `parse(spec, atlas_path)`."""
+
+    module = path_of = missing_of = parse = ""
+
+    @classmethod
+    def _call(cls, function: str, *args: Any) -> Any:
+        return getattr(importlib.import_module(cls.module), function)(*args)
 
     @classmethod
     def path(cls, spec: str) -> Path:
-        from shapeuq.methods.deepsdf.misfit_model import misfit_path
-
-        return misfit_path(AtlasResource.path(spec))
+        return cls._call(cls.path_of, AtlasResource.path(spec))
 
     @classmethod
     def digest(cls, spec: str) -> str:
-        """sha256 of the model file, "missing" when it is not there."""
+        """sha256 of the file, "missing" when it is not there."""
         path = cls.path(spec)
         return file_sha256(path) if path.is_file() else "missing"
 
     @classmethod
     def missing(cls, spec: str) -> str | None:
-        """Why the model file is not there, naming `shapeuq fit-misfit`; None when it is."""
-        from shapeuq.methods.deepsdf.misfit_model import missing_models
-
-        return missing_models(spec, AtlasResource.path(spec))
+        """Why the file is not there, naming the command that writes it; None when it is."""
+        return cls._call(cls.missing_of, spec, AtlasResource.path(spec))
 
     @classmethod
     def load(cls, spec: str) -> Any:
-        """The parsed models (`MisfitModels`); MethodUnavailable, naming the fix, when the file is missing."""
-        from shapeuq.methods.deepsdf.misfit_model import MisfitModels
+        """The parsed file; MethodUnavailable, naming the fix, when it is missing."""
+        return cls._call(cls.parse, spec, AtlasResource.path(spec))
 
-        return MisfitModels(spec, AtlasResource.path(spec))
+
+@resource("misfit")
+class MisfitResource(_FileBesideAtlas):
+    """The misfit models of an atlas: `<atlas>.misfit.json` beside its checkpoint (`shapeuq fit-misfit`),
+    loaded as `MisfitModels`."""
+
+    module = "shapeuq.methods.deepsdf.misfit_model"
+    path_of, missing_of, parse = "misfit_path", "missing_models", "MisfitModels"
 
 
 @resource("calibration")
-class CalibrationResource:
+class CalibrationResource(_FileBesideAtlas):
     """The predictive calibrations of an atlas: `<atlas>.calibration.json` beside its checkpoint
-    (`shapeuq calibrate`)."""
+    (`shapeuq calibrate`), loaded as `Calibrations`."""
 
-    @classmethod
-    def path(cls, spec: str) -> Path:
-        from shapeuq.methods.deepsdf.predictive_calibration import calibration_path
-
-        return calibration_path(AtlasResource.path(spec))
-
-    @classmethod
-    def digest(cls, spec: str) -> str:
-        """sha256 of the calibration file, "missing" when it is not there."""
-        path = cls.path(spec)
-        return file_sha256(path) if path.is_file() else "missing"
-
-    @classmethod
-    def missing(cls, spec: str) -> str | None:
-        """Why the calibration file is not there, naming `shapeuq calibrate`; None when it is."""
-        from shapeuq.methods.deepsdf.predictive_calibration import missing_calibration
-
-        return missing_calibration(spec, AtlasResource.path(spec))
-
-    @classmethod
-    def load(cls, spec: str) -> Any:
-        """The parsed calibrations (`Calibrations`); MethodUnavailable, naming the fix, when the file is missing."""
-        from shapeuq.methods.deepsdf.predictive_calibration import Calibrations
-
-        return Calibrations(spec, AtlasResource.path(spec))
+    module = "shapeuq.methods.deepsdf.predictive_calibration"
+    path_of, missing_of, parse = "calibration_path", "missing_calibration", "Calibrations"

@@ -5,7 +5,6 @@ they are unavailable before any work, and the file's digest joins their cell key
 
 import dataclasses
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -22,15 +21,11 @@ SCALES = [1.5, 2.0, 3.0, 4.0]
 
 
 @pytest.fixture
-def setup(tmp_path):
+def setup(tiny_atlas_copy):
     from shapeuq.datasets.cohort import get_shape
-    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR, load_atlas
 
-    for ext in (".safetensors", ".json"):
-        shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", tmp_path / f"tiny{ext}")
-    ckpt = tmp_path / "tiny.safetensors"
     obs = SCENARIOS.get("surface_points")(get_shape("test-0"), np.random.default_rng(0), n=60)
-    return load_atlas(ckpt), ckpt, obs
+    return (*tiny_atlas_copy, obs)
 
 
 def write_calibration(ckpt, obs, params):
@@ -108,28 +103,11 @@ def test_defaults_are_the_calibrated_validation_settings():
         assert calibration_key(METHODS.get(name).make_params({})) == base_key("laplace", val, BASE_FIELDS)
 
 
-def test_cell_keys_follow_the_calibration_file(tmp_path, setup):
-    from shapeuq.runners.suite import load_suite
-
+def test_cell_keys_follow_the_calibration_file(setup, cell_keys):
     atlas, ckpt, obs = setup
-    (tmp_path / "s.toml").write_text(f'''name = "s"
-description = "calibration keys"
-seed = 0
-atlas = "{ckpt}"
-[defaults]
-dataset = "synthetic"
-shapes = ["test-0"]
-[experiments.samplers]
-[[experiments.samplers.methods]]
-method = "conformal-laplace"
-[[experiments.samplers.methods]]
-method = "laplace"
-[[experiments.samplers.scenarios]]
-scenario = "surface_points"
-''')
 
     def keys():
-        return {c.method: (c.key, c.inputs) for c in load_suite(str(tmp_path / "s.toml")).cells}
+        return cell_keys('method = "conformal-laplace"', 'method = "laplace"')
 
     before = keys()
     assert before["conformal-laplace"][1]["calibration_sha256"] == "missing"

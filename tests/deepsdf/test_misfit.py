@@ -1,7 +1,6 @@
 """The misfit model: likelihood gradient, recovery of known parameters, storage, and the predictive."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -83,16 +82,6 @@ def test_storage_round_trip_and_clear_errors(tmp_path, tiny_atlas_copy):
         mf.load_model(atlas, key)
 
 
-@pytest.fixture
-def tiny_atlas_copy(tmp_path):
-    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR, load_atlas
-
-    for ext in (".safetensors", ".json"):
-        shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", tmp_path / f"tiny{ext}")
-    ckpt = tmp_path / "tiny.safetensors"
-    return load_atlas(ckpt), ckpt
-
-
 def test_predictive_adds_the_field_variance(tiny_atlas_copy):
     from shapeuq.datasets.shape import nearest_distance
     from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
@@ -117,33 +106,12 @@ def test_predictive_adds_the_field_variance(tiny_atlas_copy):
         LatentReconstruction(atlas, z[0], misfit=(model, obs))
 
 
-def test_cell_keys_follow_the_misfit_file(tmp_path, tiny_atlas_copy):
-    from shapeuq.runners.discovery import discover
-    from shapeuq.runners.suite import load_suite
-
+def test_cell_keys_follow_the_misfit_file(tiny_atlas_copy, cell_keys):
     _, ckpt = tiny_atlas_copy
-    discover()
-    (tmp_path / "s.toml").write_text(f'''name = "s"
-description = "misfit keys"
-seed = 0
-atlas = "{ckpt}"
-[defaults]
-dataset = "synthetic"
-shapes = ["test-0"]
-[experiments.samplers]
-[[experiments.samplers.methods]]
-method = "laplace"
-params = {{ prior = "data", likelihood = "sum", predictive = "misfit" }}
-[[experiments.samplers.methods]]
-method = "laplace"
-label = "plain"
-params = {{ prior = "data", likelihood = "sum" }}
-[[experiments.samplers.scenarios]]
-scenario = "surface_points"
-''')
 
     def keys():
-        return {c.method_label: (c.key, c.inputs) for c in load_suite(str(tmp_path / "s.toml")).cells}
+        return cell_keys('method = "laplace"\nparams = { prior = "data", likelihood = "sum", predictive = "misfit" }',
+                         'method = "laplace"\nlabel = "plain"\nparams = { prior = "data", likelihood = "sum" }')
 
     before = keys()
     assert before["laplace"][1]["misfit_sha256"] == "missing" and "misfit_sha256" not in before["plain"][1]
