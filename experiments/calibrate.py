@@ -27,7 +27,6 @@ import argparse
 import datetime as _dt
 import json
 import sys
-import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -198,18 +197,12 @@ def cross_validate(atlas, cells: dict, grid: tuple[float, ...], scenarios: list[
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="shapeuq calibrate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--atlas", default="default", help="atlas name or checkpoint path (default: default)")
+    fit_misfit.add_run_options(ap, ", shared with fit-misfit")
     ap.add_argument("--alpha", type=float, default=ALPHA,
                     help=f"conformal miscoverage: the scale is the ceil((n+1)(1-alpha))-th heart score (default {ALPHA})")
     ap.add_argument("--temperatures", default=",".join(f"{t:g}" for t in TEMPERATURES),
                     help="comma-separated likelihood temperatures, 1 included (default: %(default)s)")
-    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    ap.add_argument("--results", default=None, help="results directory of the validation runs "
-                    "(default: results/misfit-<atlas>, shared with fit-misfit; resumes)")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = ap.parse_args(argv)
-    if args.jobs < 1:
-        ap.error(f"--jobs must be >= 1, got {args.jobs}")
+    args = fit_misfit.parse_run_args(ap, argv)
     try:
         grid = tuple(sorted({float(t) for t in args.temperatures.split(",") if t.strip()}))
     except ValueError:
@@ -221,32 +214,18 @@ def main(argv: list[str] | None = None) -> int:
 
     from shapeuq.core.digest import file_sha256
     from shapeuq.core.registry import METHODS as REGISTRY
-    from shapeuq.core.types import MethodUnavailable
     from shapeuq.methods.calibrated import BASE_FIELDS
-    from shapeuq.methods.deepsdf.atlas import load_atlas
     from shapeuq.methods.deepsdf.predictive_calibration import base_key, calibration_path
-    from shapeuq.runners.discovery import discover
     from shapeuq.runners.execute import run_plan
     from shapeuq.runners.store import Store
-    from shapeuq.runners.suite import load_suite
 
-    try:
-        atlas = load_atlas(args.atlas)
-    except MethodUnavailable as exc:
-        print(f"shapeuq calibrate: {exc}", file=sys.stderr)
+    texts = {"misfit": fit_misfit.suite_text(str(args.atlas), {BASE: fit_misfit.METHODS[BASE]})}
+    if len(grid) > 1:
+        texts["calibrate"] = tempered_suite_text(str(args.atlas), grid)
+    loaded = fit_misfit.validation_suites(ap.prog, args, texts)
+    if loaded is None:
         return 2
-    name = Path(str(args.atlas)).stem
-    results = Path(args.results or Path("results") / f"misfit-{name}")
-    discover()
-    with tempfile.TemporaryDirectory() as tmp:
-        suites = []
-        for label, text in (("misfit", fit_misfit.suite_text(str(args.atlas), {BASE: fit_misfit.METHODS[BASE]})),
-                            ("calibrate", tempered_suite_text(str(args.atlas), grid) if len(grid) > 1 else None)):
-            if text is None:
-                continue
-            path = Path(tmp) / f"{label}-{name}.toml"
-            path.write_text(text)
-            suites.append(load_suite(str(path)))
+    atlas, results, suites = loaded
     print(f"calibrate: {sum(len(s.cells) for s in suites)} validation cells ({BASE} on the {fit_misfit.SPLIT} "
           f"hearts; temperatures {', '.join(f'{t:g}' for t in grid)}), results in {results}", file=sys.stderr)
     started = time.perf_counter()

@@ -18,6 +18,7 @@ import argparse
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,45 +72,71 @@ def collect(store, suite: str) -> dict[str, dict[str, np.ndarray]]:
                 "shapes": sorted(v["shapes"]), "cells": v["cells"]} for m, v in out.items()}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="shapeuq fit-misfit", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_run_options(ap: argparse.ArgumentParser, results_note: str = "") -> None:
+    """The options of the commands that run validation suites (`fit-misfit`, `calibrate`): the atlas,
+    worker processes, results directory and progress bar."""
     ap.add_argument("--atlas", default="default", help="atlas name or checkpoint path (default: default)")
-    ap.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                    help=f"comma-separated subset of {', '.join(METHODS)} (default: {', '.join(DEFAULT_METHODS)})")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--results", default=None, help="results directory of the validation runs "
-                    "(default: results/misfit-<atlas>; resumes)")
+                    f"(default: results/misfit-<atlas>{results_note}; resumes)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def parse_run_args(ap: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """`ap`'s arguments, `--jobs` checked (the parser exits with its usage on a bad value)."""
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error(f"--jobs must be >= 1, got {args.jobs}")
+    return args
+
+
+def validation_suites(prog: str, args: argparse.Namespace, texts: dict[str, str]) -> tuple[Any, Path, list] | None:
+    """(the atlas `args.atlas`, the results directory: `args.results` or results/misfit-<atlas>, and the
+    validation suites `texts` (label -> TOML) loaded); None, after saying why on stderr, when the atlas
+    cannot load."""
+    from shapeuq.core.types import MethodUnavailable
+    from shapeuq.methods.deepsdf.atlas import load_atlas
+    from shapeuq.runners.discovery import discover
+    from shapeuq.runners.suite import load_suite
+
+    try:
+        atlas = load_atlas(args.atlas)
+    except MethodUnavailable as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return None
+    name = Path(str(args.atlas)).stem
+    results = Path(args.results or Path("results") / f"misfit-{name}")
+    discover()
+    suites = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, text in texts.items():
+            path = Path(tmp) / f"{label}-{name}.toml"
+            path.write_text(text)
+            suites.append(load_suite(str(path)))
+    return atlas, results, suites
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="shapeuq fit-misfit", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_run_options(ap)
+    ap.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                    help=f"comma-separated subset of {', '.join(METHODS)} (default: {', '.join(DEFAULT_METHODS)})")
+    args = parse_run_args(ap, argv)
     methods = {m.strip(): METHODS.get(m.strip()) for m in args.methods.split(",") if m.strip()}
     unknown = sorted(m for m, p in methods.items() if p is None)
     if unknown:
         ap.error(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
 
     from shapeuq.core.registry import METHODS as REGISTRY
-    from shapeuq.core.types import MethodUnavailable
-    from shapeuq.methods.deepsdf.atlas import load_atlas
     from shapeuq.methods.deepsdf.misfit_model import fit_misfit, model_key, normalised, save_models
     from shapeuq.runners.execute import run_plan
-    from shapeuq.runners.discovery import discover
     from shapeuq.runners.store import Store
-    from shapeuq.runners.suite import load_suite
 
-    try:
-        atlas = load_atlas(args.atlas)
-    except MethodUnavailable as exc:
-        print(f"shapeuq fit-misfit: {exc}", file=sys.stderr)
+    loaded = validation_suites(ap.prog, args, {"misfit": suite_text(str(args.atlas), methods)})
+    if loaded is None:
         return 2
-    name = Path(str(args.atlas)).stem
-    results = Path(args.results or Path("results") / f"misfit-{name}")
-    discover()
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"misfit-{name}.toml"
-        path.write_text(suite_text(str(args.atlas), methods))
-        suite = load_suite(str(path))
+    atlas, results, (suite,) = loaded
     print(f"fit-misfit: {len(suite.cells)} validation cells ({', '.join(methods)} x {len(SCENARIOS)} scenarios x "
           f"the {SPLIT} hearts), results in {results}", file=sys.stderr)
     with Store(results) as store, store.lock():

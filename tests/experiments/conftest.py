@@ -1,4 +1,5 @@
-"""One run of the smoke suite (every experiment, every method) shared by the experiment tests."""
+"""One run of the smoke suite (every experiment, every method) shared by the experiment tests, and
+the validation commands (`fit-misfit`, `calibrate`) run on a copy of the tiny atlas."""
 
 from pathlib import Path
 
@@ -23,3 +24,27 @@ def smoke_board(smoke_results, tmp_path_factory) -> Path:
     board = tmp_path_factory.mktemp("board")
     assert main(["publish", "--results", str(smoke_results), "--out", str(board)]) == 0
     return board
+
+
+@pytest.fixture(scope="session")
+def on_tiny_copy(tmp_path_factory):
+    """run(main, *args): the folder of a fresh copy of the tiny atlas on which the validation command
+    `main` (`fit_misfit.main`, `calibrate.main`) ran with `args`, one scenario (60 surface points) and
+    2 jobs, its results in results/ there; the command must succeed."""
+    import shutil
+
+    from shapeuq.experiments import fit_misfit
+    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
+
+    def run(main, *args: str) -> Path:
+        root = tmp_path_factory.mktemp("tiny-copy")
+        for ext in (".safetensors", ".json"):
+            shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", root / f"tiny{ext}")
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(fit_misfit, "SCENARIOS", (("surface_points", "n = 60"),))
+            rc = main(["--atlas", str(root / "tiny.safetensors"), *args, "--jobs", "2",
+                       "--results", str(root / "results"), "--quiet"])
+        assert rc == 0
+        return root
+
+    return run

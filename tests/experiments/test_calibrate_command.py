@@ -2,7 +2,6 @@
 the atlas, and the conformal method that reads it."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -13,22 +12,10 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def calibrated(tmp_path_factory):
-    from shapeuq.experiments import calibrate, fit_misfit
-    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
+def calibrated(on_tiny_copy):
+    from shapeuq.experiments import calibrate
 
-    root = tmp_path_factory.mktemp("calibrate")
-    for ext in (".safetensors", ".json"):
-        shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", root / f"tiny{ext}")
-    mp = pytest.MonkeyPatch()
-    mp.setattr(fit_misfit, "SCENARIOS", (("surface_points", "n = 60"),))
-    try:
-        rc = calibrate.main(["--atlas", str(root / "tiny.safetensors"), "--temperatures", "1,4", "--alpha", "0.5",
-                             "--jobs", "2", "--results", str(root / "results"), "--quiet"])
-    finally:
-        mp.undo()
-    assert rc == 0
-    return root
+    return on_tiny_copy(calibrate.main, "--temperatures", "1,4", "--alpha", "0.5")
 
 
 def test_calibration_file_holds_the_conformal_rank_of_its_scores(calibrated):

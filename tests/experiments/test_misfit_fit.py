@@ -2,7 +2,6 @@
 atlas with its provenance, then a method with predictive="misfit" that uses it (or says it has none)."""
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -11,22 +10,10 @@ from shapeuq.core.types import Context, MethodUnavailable
 
 
 @pytest.fixture(scope="module")
-def fitted(tmp_path_factory):
-    from shapeuq.methods.deepsdf.atlas import CHECKPOINT_DIR
+def fitted(on_tiny_copy):
     from shapeuq.experiments import fit_misfit
 
-    root = tmp_path_factory.mktemp("misfit")
-    for ext in (".safetensors", ".json"):
-        shutil.copy(CHECKPOINT_DIR / f"tiny{ext}", root / f"tiny{ext}")
-    mp = pytest.MonkeyPatch()
-    mp.setattr(fit_misfit, "SCENARIOS", (("surface_points", "n = 60"),))
-    try:
-        rc = fit_misfit.main(["--atlas", str(root / "tiny.safetensors"), "--methods", "laplace", "--jobs", "2",
-                              "--results", str(root / "results"), "--quiet"])
-    finally:
-        mp.undo()
-    assert rc == 0
-    return root
+    return on_tiny_copy(fit_misfit.main, "--methods", "laplace")
 
 
 def test_model_is_written_beside_the_atlas_with_provenance(fitted):
