@@ -91,26 +91,41 @@ def test_a_missing_misfit_model_makes_its_cells_unavailable_when_the_suite_loads
     assert "shapeuq.methods.deepsdf.resources" in by_label["misfit"].modules
 
 
-def test_the_worker_hands_the_misfit_models_in_the_context_loaded_once(discovered, tmp_path, monkeypatch):
+def _loaded_once(tmp_path, monkeypatch, suite, label, resource, write):
+    """On a copy of the tiny atlas: `write(ckpt, cell)` writes the resource's file for the first cell
+    labelled `label` and returns its key in the file; then those cells are available, their input
+    digest is the resource's, the worker hands them the object it loaded once in the Context field
+    named after the resource, and the "latent" cell gets None there. Returns (the object, the key)."""
     from shapeuq.methods.deepsdf.atlas import resolve
-    from shapeuq.methods.deepsdf.misfit_model import N_THETA, MisfitModel, MisfitModels, model_key, save_models
 
     ckpt = tmp_path / "mine.safetensors"
     for ext in (".safetensors", ".json"):
         ckpt.with_suffix(ext).write_bytes(resolve("tiny").with_suffix(ext).read_bytes())
-    cells = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells if c.method_label == "misfit"]
-    key = model_key("laplace", METHODS.get("laplace").make_params(cells[0].params))
-    save_models(ckpt, {key: MisfitModel([0.1] * N_THETA, {"method": "laplace"})})
-    cells = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells if c.method_label == "misfit"]
-    assert len(cells) >= 2 and all(c.unavailable is None for c in cells)
-    assert cells[0].inputs["misfit_sha256"] == RESOURCES.get("misfit").digest(str(ckpt)) != "missing"
+
+    def cells(lab):
+        return [c for c in load_suite(str(suite(tmp_path, ckpt))).cells if c.method_label == lab]
+
+    key = write(ckpt, cells(label)[0])
+    found = cells(label)
+    assert len(found) >= 2 and all(c.unavailable is None for c in found)
+    assert found[0].inputs[f"{resource}_sha256"] == RESOURCES.get(resource).digest(str(ckpt)) != "missing"
     monkeypatch.setattr(cell_mod, "_RESOURCES", {})
-    contexts = [cell_mod.build(c, shape=None)[1] for c in cells[:2]]
-    assert isinstance(contexts[0].misfit, MisfitModels) and contexts[1].misfit is contexts[0].misfit
-    assert contexts[0].misfit.model(key).theta == pytest.approx([0.1] * N_THETA)
-    (latent,) = [c for c in load_suite(str(_misfit_suite(tmp_path, ckpt))).cells
-                 if c.method_label == "latent"][:1]
-    assert cell_mod.build(latent, shape=None)[1].misfit is None
+    loaded = [getattr(cell_mod.build(c, shape=None)[1], resource) for c in found[:2]]
+    assert loaded[0] is not None and loaded[1] is loaded[0]
+    assert getattr(cell_mod.build(cells("latent")[0], shape=None)[1], resource) is None
+    return loaded[0], key
+
+
+def test_the_worker_hands_the_misfit_models_in_the_context_loaded_once(discovered, tmp_path, monkeypatch):
+    from shapeuq.methods.deepsdf.misfit_model import N_THETA, MisfitModel, MisfitModels, model_key, save_models
+
+    def write(ckpt, cell):
+        key = model_key("laplace", METHODS.get("laplace").make_params(cell.params))
+        save_models(ckpt, {key: MisfitModel([0.1] * N_THETA, {"method": "laplace"})})
+        return key
+
+    models, key = _loaded_once(tmp_path, monkeypatch, _misfit_suite, "misfit", "misfit", write)
+    assert isinstance(models, MisfitModels) and models.model(key).theta == pytest.approx([0.1] * N_THETA)
 
 
 def _calibrated_suite(tmp_path, atlas):
@@ -133,22 +148,13 @@ def test_the_worker_hands_the_calibration_in_the_context_loaded_once(discovered,
 
     from shapeuq.core.digest import file_sha256
     from shapeuq.methods.calibrated import calibration_key
-    from shapeuq.methods.deepsdf.atlas import resolve
     from shapeuq.methods.deepsdf.predictive_calibration import Calibrations
 
-    ckpt = tmp_path / "mine.safetensors"
-    for ext in (".safetensors", ".json"):
-        ckpt.with_suffix(ext).write_bytes(resolve("tiny").with_suffix(ext).read_bytes())
-    (cell, *_) = [c for c in load_suite(str(_calibrated_suite(tmp_path, ckpt))).cells if c.method_label == "inflated"]
-    key = calibration_key(METHODS.get("inflated-laplace").make_params(cell.params))
-    entry = {"atlas_sha256": file_sha256(ckpt), "inflation": {"scale": 1.25}}
-    RESOURCES.get("calibration").path(str(ckpt)).write_text(json.dumps({"models": {key: entry}}))
-    cells = [c for c in load_suite(str(_calibrated_suite(tmp_path, ckpt))).cells if c.method_label == "inflated"]
-    assert len(cells) >= 2 and all(c.unavailable is None for c in cells)
-    assert cells[0].inputs["calibration_sha256"] == RESOURCES.get("calibration").digest(str(ckpt)) != "missing"
-    monkeypatch.setattr(cell_mod, "_RESOURCES", {})
-    contexts = [cell_mod.build(c, shape=None)[1] for c in cells[:2]]
-    assert isinstance(contexts[0].calibration, Calibrations) and contexts[1].calibration is contexts[0].calibration
-    assert contexts[0].calibration.entry(key, "inflation") == {"scale": 1.25}
-    (latent, *_) = [c for c in load_suite(str(_calibrated_suite(tmp_path, ckpt))).cells if c.method_label == "latent"]
-    assert cell_mod.build(latent, shape=None)[1].calibration is None
+    def write(ckpt, cell):
+        key = calibration_key(METHODS.get("inflated-laplace").make_params(cell.params))
+        entry = {"atlas_sha256": file_sha256(ckpt), "inflation": {"scale": 1.25}}
+        RESOURCES.get("calibration").path(str(ckpt)).write_text(json.dumps({"models": {key: entry}}))
+        return key
+
+    found, key = _loaded_once(tmp_path, monkeypatch, _calibrated_suite, "inflated", "calibration", write)
+    assert isinstance(found, Calibrations) and found.entry(key, "inflation") == {"scale": 1.25}
