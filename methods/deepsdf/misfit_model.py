@@ -172,16 +172,20 @@ def input_digests(params: dict[str, Any], atlas_path: str) -> dict[str, str]:
     return {"misfit_sha256": file_sha256(file) if file.is_file() else "missing"}
 
 
-def _fix(atlas: str) -> str:
-    return (f"fit it with `shapeuq fit-misfit --atlas {atlas}` (runs the method on the cohort's val split); "
-            "or use predictive='latent' / 'observation'")
+def missing_beside(what: str, atlas: str, file: Path, fix: str) -> str | None:
+    """Why atlas `atlas` (a shipped name or a checkpoint path) lacks the `what` file fitted beside it,
+    with `fix` (the command that writes it); None when the file is there."""
+    return None if file.is_file() else f"no {what} for atlas {atlas!r} ({file} is missing); {fix}"
 
 
 def missing_models(atlas: str, atlas_path: str | Path) -> str | None:
-    """Why atlas `atlas` (a shipped name or a checkpoint path) has no misfit model file, naming the
-    command that writes it; None when the file is there."""
-    file = misfit_path(atlas_path)
-    return None if file.is_file() else f"no misfit model for atlas {atlas!r} ({file} is missing); {_fix(atlas)}"
+    """Why the atlas has no misfit model file, naming the command that writes it; None when it is there."""
+    return missing_beside("misfit model", atlas, misfit_path(atlas_path), _fix(atlas))
+
+
+def _fix(atlas: str) -> str:
+    return (f"fit it with `shapeuq fit-misfit --atlas {atlas}` (runs the method on the cohort's val split); "
+            "or use predictive='latent' / 'observation'")
 
 
 class MisfitModels:

@@ -17,6 +17,7 @@ from typing import Any
 
 from shapeuq.core.digest import file_sha256
 from shapeuq.core.types import MethodUnavailable
+from shapeuq.methods.deepsdf.misfit_model import missing_beside
 
 COMMAND = "shapeuq calibrate"
 
@@ -40,22 +41,18 @@ def scenario_key(scenario: str, params: dict[str, Any]) -> str:
 def input_digests(atlas_path: str) -> dict[str, str]:
     """{"calibration_sha256": digest of `<atlas>.calibration.json` (or "missing")}: the "calibration"
     resource's digest, the checkpoint's path its spec."""
-    from shapeuq.methods.deepsdf.resources import CalibrationResource
+    file = calibration_path(atlas_path)
+    return {"calibration_sha256": file_sha256(file) if file.is_file() else "missing"}
 
-    return {"calibration_sha256": CalibrationResource.digest(str(atlas_path))}
+
+def missing_calibration(atlas: str, atlas_path: str | Path) -> str | None:
+    """Why the atlas has no calibration file, naming the command that writes it; None when it is there."""
+    return missing_beside("predictive calibration", atlas, calibration_path(atlas_path), _fix(atlas))
 
 
 def _fix(atlas: str) -> str:
     return (f"fit it with `{COMMAND} --atlas {atlas}` (runs the base method on the cohort's val hearts), "
             "or use the base method")
-
-
-def missing_calibration(atlas: str, atlas_path: str | Path) -> str | None:
-    """Why atlas `atlas` (a shipped name or a checkpoint path) has no calibration file, naming the
-    command that writes it; None when the file is there."""
-    file = calibration_path(atlas_path)
-    return None if file.is_file() else (f"no predictive calibration for atlas {atlas!r} ({file} is missing); "
-                                        f"{_fix(atlas)}")
 
 
 class Calibrations:

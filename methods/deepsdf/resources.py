@@ -11,12 +11,13 @@ are then unavailable, with the command that makes it), and a worker loads each o
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from shapeuq.core.digest import file_sha256
 from shapeuq.core.registry import resource
+from shapeuq.methods.deepsdf.misfit_model import MisfitModels, misfit_path, missing_models
+from shapeuq.methods.deepsdf.predictive_calibration import Calibrations, calibration_path, missing_calibration
 
 
 @resource("atlas")
@@ -54,19 +55,17 @@ class AtlasResource:
 
 
 class _FileBesideAtlas:
-    """A file fitted beside an atlas's checkpoint; `module` (imported only when used) holds the
-    functions named here: `path_of(atlas_path)`, `missing_of(spec, atlas_path)` (why it is not there,
-    naming the command that writes it; None when it is) and `parse(spec, atlas_path)`."""
+    """A file fitted beside an atlas's checkpoint, given by three functions of its module:
+    `path_of(atlas_path)`, `missing_of(spec, atlas_path)` (why it is not there, naming the command that
+    writes it; None when it is) and `parse(spec, atlas_path)` (the parsed file)."""
 
-    module = path_of = missing_of = parse = ""
-
-    @classmethod
-    def _call(cls, function: str, *args: Any) -> Any:
-        return getattr(importlib.import_module(cls.module), function)(*args)
+    path_of: Callable[[Path], Path]
+    missing_of: Callable[[str, Path], str | None]
+    parse: Callable[[str, Path], Any]
 
     @classmethod
     def path(cls, spec: str) -> Path:
-        return cls._call(cls.path_of, AtlasResource.path(spec))
+        return cls.path_of(AtlasResource.path(spec))
 
     @classmethod
     def digest(cls, spec: str) -> str:
@@ -77,12 +76,12 @@ class _FileBesideAtlas:
     @classmethod
     def missing(cls, spec: str) -> str | None:
         """Why the file is not there, naming the command that writes it; None when it is."""
-        return cls._call(cls.missing_of, spec, AtlasResource.path(spec))
+        return cls.missing_of(spec, AtlasResource.path(spec))
 
     @classmethod
     def load(cls, spec: str) -> Any:
         """The parsed file; MethodUnavailable, naming the fix, when it is missing."""
-        return cls._call(cls.parse, spec, AtlasResource.path(spec))
+        return cls.parse(spec, AtlasResource.path(spec))
 
 
 @resource("misfit")
@@ -90,8 +89,7 @@ class MisfitResource(_FileBesideAtlas):
     """The misfit models of an atlas: `<atlas>.misfit.json` beside its checkpoint (`shapeuq fit-misfit`),
     loaded as `MisfitModels`."""
 
-    module = "shapeuq.methods.deepsdf.misfit_model"
-    path_of, missing_of, parse = "misfit_path", "missing_models", "MisfitModels"
+    path_of, missing_of, parse = staticmethod(misfit_path), staticmethod(missing_models), MisfitModels
 
 
 @resource("calibration")
@@ -99,5 +97,4 @@ class CalibrationResource(_FileBesideAtlas):
     """The predictive calibrations of an atlas: `<atlas>.calibration.json` beside its checkpoint
     (`shapeuq calibrate`), loaded as `Calibrations`."""
 
-    module = "shapeuq.methods.deepsdf.predictive_calibration"
-    path_of, missing_of, parse = "calibration_path", "missing_calibration", "Calibrations"
+    path_of, missing_of, parse = staticmethod(calibration_path), staticmethod(missing_calibration), Calibrations
