@@ -55,8 +55,12 @@ def test_unconverged_cells_never_enter_a_finding(monkeypatch):
 
     seen = []
 
+    def check(rows):
+        seen.append([r["method_label"] for r in rows])
+        return findings_mod.Finding("gate-toy", "a claim", "agrees", "what the check read")
+
     class _Show:
-        findings = (lambda rows: seen.append([r["method_label"] for r in rows]),)
+        findings = (check,)
 
     monkeypatch.setattr(findings_mod, "presentation", lambda exp: _Show())
     findings_mod.findings([_row("good", "h0", 1.0, 1), _row("bad", "h0", 1.0, 0), _row("laplace", "h0", 1.0)])
