@@ -197,10 +197,11 @@ def add_to_tables(rows: list[dict], tables: dict, fig_dir: Path | None, store=No
     if not summary:
         return []
     if EXPERIMENT in tables:
-        tables[EXPERIMENT].extra = ["### Pooled over the replicates", ""] + control_lines(summary)
+        tables[EXPERIMENT].extra.extend(["### Pooled over the replicates", ""] + control_lines(summary))
     beside = beside_hearts(rows, summary)
     if beside and HEARTS_EXPERIMENT in tables:
-        tables[HEARTS_EXPERIMENT].extra = ["### Inference error or model misfit? The control beside the hearts", ""] + beside
+        tables[HEARTS_EXPERIMENT].extra.extend(["", "### Inference error or model misfit? The control beside the hearts", ""]
+                                               + beside)
     return sbc_histograms(summary, fig_dir) if fig_dir is not None else []
 
 

@@ -91,3 +91,17 @@ def test_atlas_draws_are_cached_and_reload_equal(tmp_path, monkeypatch):
     assert np.array_equal(built.sdf(pts, 0), again.sdf(pts, 0))
     files[0].write_bytes(b"broken")
     assert np.array_equal(AtlasDraws("tiny").load("draw-2").params["latent"], built.params["latent"])
+
+
+def test_the_control_adds_to_the_samplers_table_without_dropping_what_other_extras_wrote(monkeypatch):
+    from shapeuq.experiments import wellspecified as ws
+    from shapeuq.publisher.publish import Table
+
+    monkeypatch.setattr(ws, "control_summary", lambda rows: ["a control row"])
+    monkeypatch.setattr(ws, "control_lines", lambda summary: ["| pooled |"])
+    monkeypatch.setattr(ws, "beside_hearts", lambda rows, summary: ["| beside |"])
+    tables = {"wellspecified": Table("wellspecified", []), "samplers": Table("samplers", [])}
+    tables["samplers"].extra.append("### samplers: clinical volumes")
+    ws.add_to_tables([], tables, None)
+    assert tables["samplers"].extra[0] == "### samplers: clinical volumes" and "| beside |" in tables["samplers"].extra
+    assert "| pooled |" in tables["wellspecified"].extra
