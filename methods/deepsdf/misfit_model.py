@@ -34,7 +34,7 @@ import datetime as _dt
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -188,29 +188,45 @@ def _fix(atlas: str) -> str:
             "or use predictive='latent' / 'observation'")
 
 
-class MisfitModels:
-    """The models of one `<atlas>.misfit.json`, parsed once: what the "misfit" resource gives a cell
-    (`methods/deepsdf/resources.py`; a worker keeps it across cells). `atlas` is the suite's spec (a
-    shipped name or a checkpoint path); MethodUnavailable, naming the fix, when the file is missing."""
+class FittedBesideAtlas:
+    """The entries ("models": key -> entry) of one JSON file fitted beside an atlas's checkpoint, parsed
+    once: what a file resource gives a cell (`methods/deepsdf/resources.py`; a worker keeps it across
+    cells). `atlas` is the suite's spec (a shipped name or a checkpoint path); MethodUnavailable,
+    naming the fix, when the file is missing. A subclass names its file (`path_of`), why it may be
+    missing (`missing_of`) and the fix (`fix`)."""
+
+    path_of: Callable[[Path], Path]
+    missing_of: Callable[[str, Path], str | None]
+    fix: Callable[[str], str]
 
     def __init__(self, atlas: str, atlas_path: str | Path):
         self.atlas, self.atlas_path = str(atlas), Path(atlas_path)
-        reason = missing_models(self.atlas, self.atlas_path)
+        reason = self.missing_of(self.atlas, self.atlas_path)
         if reason is not None:
             raise MethodUnavailable(reason)
-        self.file = misfit_path(self.atlas_path)
+        self.file = self.path_of(self.atlas_path)
         self.entries: dict[str, Any] = json.loads(self.file.read_text())["models"]
 
-    def model(self, key: str) -> MisfitModel:
-        """The model for `key`; MethodUnavailable (naming the fix) if the file has none, or one fitted
-        for another version of the atlas."""
+    def _entry(self, key: str, what: str, part: str | None = None) -> dict[str, Any]:
+        """The entry for `key` (holding `part`, if given); MethodUnavailable naming the fix if there is
+        none, or it was fitted for another version of the atlas."""
         entry = self.entries.get(key)
-        if entry is None:
-            raise MethodUnavailable(f"{self.file} has no misfit model for {key}; {_fix(self.atlas)}")
+        if entry is None or (part is not None and part not in entry):
+            raise MethodUnavailable(f"{self.file} has no {what} for {key}; {self.fix(self.atlas)}")
         if self.atlas_path.is_file() and entry.get("atlas_sha256") != file_sha256(self.atlas_path):
-            raise MethodUnavailable(f"the misfit model for {key} in {self.file} was fitted for another version "
-                                    f"of atlas {self.atlas!r}; {_fix(self.atlas)}")
-        return MisfitModel.from_json(entry)
+            raise MethodUnavailable(f"the {what} for {key} in {self.file} was fitted for another version "
+                                    f"of atlas {self.atlas!r}; {self.fix(self.atlas)}")
+        return entry
+
+
+class MisfitModels(FittedBesideAtlas):
+    """The models of one `<atlas>.misfit.json` (the "misfit" resource)."""
+
+    path_of, missing_of, fix = staticmethod(misfit_path), staticmethod(missing_models), staticmethod(_fix)
+
+    def model(self, key: str) -> MisfitModel:
+        """The model for `key` (MethodUnavailable, naming the fix, if there is none for this atlas)."""
+        return MisfitModel.from_json(self._entry(key, "misfit model"))
 
 
 def models_beside(atlas: Any) -> MisfitModels:

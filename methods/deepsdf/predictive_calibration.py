@@ -17,7 +17,7 @@ from typing import Any
 
 from shapeuq.core.digest import file_sha256
 from shapeuq.core.types import MethodUnavailable
-from shapeuq.methods.deepsdf.misfit_model import missing_beside
+from shapeuq.methods.deepsdf.misfit_model import FittedBesideAtlas, missing_beside
 
 COMMAND = "shapeuq calibrate"
 
@@ -55,30 +55,15 @@ def _fix(atlas: str) -> str:
             "or use the base method")
 
 
-class Calibrations:
-    """The entries of one `<atlas>.calibration.json`, parsed once: what the "calibration" resource gives
-    a cell (`methods/deepsdf/resources.py`; a worker keeps it across cells). `atlas` is the suite's spec
-    (a shipped name or a checkpoint path); MethodUnavailable, naming the fix, when the file is missing."""
+class Calibrations(FittedBesideAtlas):
+    """The entries of one `<atlas>.calibration.json` (the "calibration" resource)."""
 
-    def __init__(self, atlas: str, atlas_path: str | Path):
-        self.atlas, self.atlas_path = str(atlas), Path(atlas_path)
-        reason = missing_calibration(self.atlas, self.atlas_path)
-        if reason is not None:
-            raise MethodUnavailable(reason)
-        self.file = calibration_path(self.atlas_path)
-        self.entries: dict[str, Any] = json.loads(self.file.read_text())["models"]
+    path_of, missing_of, fix = staticmethod(calibration_path), staticmethod(missing_calibration), staticmethod(_fix)
 
     def entry(self, key: str, part: str) -> dict[str, Any]:
         """The `part` ("conformal", "inflation", "temperature") of the calibration for `key`;
-        MethodUnavailable naming the command that fits it when there is none (or it was fitted for
-        another version of the atlas)."""
-        entry = self.entries.get(key)
-        if entry is None or part not in entry:
-            raise MethodUnavailable(f"{self.file} has no {part} calibration for {key}; {_fix(self.atlas)}")
-        if self.atlas_path.is_file() and entry.get("atlas_sha256") != file_sha256(self.atlas_path):
-            raise MethodUnavailable(f"the calibration for {key} in {self.file} was fitted for another version "
-                                    f"of atlas {self.atlas!r}; {_fix(self.atlas)}")
-        return entry[part]
+        MethodUnavailable naming the command that fits it when there is none for this atlas."""
+        return self._entry(key, f"{part} calibration", part)[part]
 
 
 def calibrations_beside(atlas: Any) -> Calibrations:
