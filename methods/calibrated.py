@@ -32,7 +32,8 @@ from shapeuq.core.registry import method
 from shapeuq.core.types import Context, MethodUnavailable, Observation, Predictive, Reconstruction
 from shapeuq.methods.laplace import Laplace, LaplaceParams
 
-BASE_FIELDS = tuple(f.name for f in dataclasses.fields(LaplaceParams))
+# the Laplace settings a calibration is keyed by (`spread` makes a deliberately wrong posterior: not calibrated)
+BASE_FIELDS = tuple(f.name for f in dataclasses.fields(LaplaceParams) if f.name != "spread")
 SCOPES = ("surface", "heart")
 
 
@@ -52,6 +53,8 @@ class CalibratedParams(LaplaceParams):
     def validate(self) -> None:
         if self.infer_noise:
             raise ValueError("a calibrated predictive is fitted for the latent posterior; set infer_noise = false")
+        if self.spread != 1.0:
+            raise ValueError("a calibrated predictive rescales the posterior itself; leave spread at 1")
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,9 @@ class LatentParams(PosteriorParams):
     predictive: "latent" (the paper: S(x, z) over the draws), "observation" (plus N(0, zeta^2) of
         each draw, the model's posterior predictive) or "misfit" (plus the misfit field fitted on
         validation hearts for this method and setting; see `posterior.PREDICTIVES`, `deepsdf.misfit_model`).
+    spread: the draws' spread about their pooled mean is scaled by this factor before anything uses
+        them (1: the method itself). Any other value makes a deliberately wrong posterior with the
+        method's convergence diagnostics: the rows the control and the reference comparison must reject.
     """
 
     infer_noise: bool = False
@@ -30,6 +33,8 @@ class LatentParams(PosteriorParams):
     predictive: str = param("latent", choices=PREDICTIVES,
                             doc="'latent': the paper's S(x, z) over the draws; 'observation': plus the noise "
                                 "N(0, zeta^2); 'misfit': plus the misfit field fitted on validation hearts")
+    spread: float = param(1.0, above=0.0, keyed="non-default",
+                          doc="scale the draws' spread about their mean (1: the method; else a deliberately wrong posterior)")
 
     def validate(self) -> None:
         if self.infer_noise:
@@ -101,6 +106,14 @@ def thin_pooled(latents: np.ndarray, n: int) -> np.ndarray:
     return pooled[np.linspace(0, len(pooled) - 1, n).round().astype(int)]
 
 
+def scaled_spread(draws: np.ndarray, factor: float) -> np.ndarray:
+    """Draws (..., D) with their spread about the pooled mean scaled by `factor` (same dtype)."""
+    if factor == 1.0:
+        return draws
+    mean = draws.reshape(-1, draws.shape[-1]).mean(axis=0, dtype=np.float64)
+    return (mean + factor * (draws - mean)).astype(draws.dtype)
+
+
 def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | None, params: Any,
                          diagnostics: dict[str, Any], artifacts: dict[str, np.ndarray],
                          z_mesh: np.ndarray | None = None, misfit: tuple[Any, Observation] | None = None,
@@ -110,10 +123,12 @@ def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | No
     Shared by the samplers and Laplace: stores the draws (and zeta^2 with its mean and std), thins
     both to `params.n_predictive` for the predictive (adding the noise if `params.predictive` asks),
     and meshes `z_mesh` (default: the MMSE, the mean of the draws); `misfit` (see `misfit_for`)
-    adds the misfit field to the predictive; the mesh box holds `observed_points` (`Atlas.bounds_for`).
+    adds the misfit field to the predictive; the mesh box holds `observed_points` (`Atlas.bounds_for`);
+    `params.spread` scales the latent draws about their mean first (`scaled_spread`).
     """
     from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
 
+    latents = scaled_spread(latents, float(getattr(params, "spread", 1.0)))
     artifacts = {"latent_samples": latents, **artifacts}
     if zeta2 is not None:
         artifacts["zeta2_samples"] = zeta2

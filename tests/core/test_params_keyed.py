@@ -39,5 +39,5 @@ def test_suite_key_ignores_zeta2_max_at_its_default_and_keys_a_wider_bound():
 
     at_default = key_values(LaplaceParams())
     assert "zeta2_max" not in at_default
-    assert at_default == {k: v for k, v in dataclasses.asdict(LaplaceParams()).items() if k != "zeta2_max"}
+    assert at_default == {k: v for k, v in dataclasses.asdict(LaplaceParams()).items() if k not in ("zeta2_max", "spread")}
     assert key_values(LaplaceParams(zeta2_max=40.0))["zeta2_max"] == 40.0
