@@ -36,6 +36,7 @@ benchmarks: $(STAMP)
 	$(PY) benchmarks/bench_atlas.py --atlas default
 	$(PY) benchmarks/bench_baselines.py
 	$(PY) benchmarks/bench_samplers.py
+	$(PY) benchmarks/bench_dense_metric.py --jobs $(JOBS) --write leaderboard/dense-metric.md
 	$(PY) benchmarks/bench_compile.py --atlas default
 
 clean:

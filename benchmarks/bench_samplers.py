@@ -36,6 +36,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_atlas import best_matmul_rate, median_time  # noqa: E402
+from shapeuq.benchmarks.bench_args import cpu_name  # noqa: E402
 from shapeuq.core.digest import code_digest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -237,16 +238,6 @@ def main(argv: list[str] | None = None) -> int:
     Path(a.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {a.out}", file=sys.stderr)
     return 0
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 if __name__ == "__main__":

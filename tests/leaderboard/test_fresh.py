@@ -21,10 +21,12 @@ REPUBLISH = "`make bench` then `make publish` (shapeuq run default; shapeuq publ
 # page -> (the code that writes it, how to regenerate it)
 PAGES = {
     **{p.relative_to(ROOT).as_posix(): (BOARD, REPUBLISH)
-       for p in sorted((ROOT / "leaderboard").glob("*.md")) if p.name != "perf.md"},
+       for p in sorted((ROOT / "leaderboard").glob("*.md")) if p.name not in ("perf.md", "dense-metric.md")},
     "leaderboard/index.html": (BOARD, REPUBLISH),
     "README.md": (BOARD, REPUBLISH),  # its findings block
     "leaderboard/perf.md": (("benchmarks/bench_samplers.py",), "python benchmarks/bench_samplers.py (about 25 min)"),
+    "leaderboard/dense-metric.md": (("benchmarks/bench_dense_metric.py",),
+                                    "python benchmarks/bench_dense_metric.py --jobs 2 --write leaderboard/dense-metric.md"),
     "docs/cohort.md": (("datasets/cohort_report.py", "datasets/stats.py"), "python -m shapeuq.datasets.cohort_report"),
 }
 DIGEST = re.compile(r"written by code sha256 ([0-9a-f]{12})", re.IGNORECASE)

@@ -32,3 +32,15 @@ def test_the_smoke_suite_names_what_it_leaves_out(discovered):
     methods = {c.method for c in smoke.cells}
     shipped = {m for m in METHODS.names() if METHODS.get(m).__module__.startswith("shapeuq.")}
     assert set(parts(found.group(3))) == shipped - methods
+
+
+def test_the_control_suite_has_replicates_for_power_and_rows_it_must_reject(discovered):
+    from collections import Counter
+
+    control = load_suite("control")
+    assert {c.experiment for c in control.cells} == {"wellspecified"}
+    per_row = Counter(c.method_label for c in control.cells)
+    assert min(per_row.values()) >= 100 and len(set(per_row.values())) == 1  # every row on the same replicates
+    spreads = {c.params.get("spread", 1.0) for c in control.cells if c.method == "nuts-numpyro-warm"}
+    assert spreads == {1.0, 0.8, 1.25}
+    assert "laplace" in {c.method for c in control.cells}  # the paper's equal-weight mixture, which it must reject
