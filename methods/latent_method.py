@@ -128,7 +128,7 @@ def draws_reconstruction(atlas: Any, latents: np.ndarray, zeta2: np.ndarray | No
     """
     from shapeuq.methods.deepsdf.reconstruction import LatentReconstruction
 
-    latents = scaled_spread(latents, float(getattr(params, "spread", 1.0)))
+    latents = scaled_spread(latents, float(params.spread))
     artifacts = {"latent_samples": latents, **artifacts}
     if zeta2 is not None:
         artifacts["zeta2_samples"] = zeta2
